@@ -1,0 +1,267 @@
+"""Exact Gaussian process regression with a squared-exponential kernel.
+
+Notation follows Rasmussen & Williams (2006), Algorithm 2.1, and the paper's Eqs. (1)-(2):
+K_X = K(X, X) + σ_n² I, L = chol(K_X), α = L^T \\ (L \\ y), posterior mean K_*X α, posterior
+covariance K_** − V^T V with V = L \\ K_X*.
+
+Hyperparameters θ = (σ_f², l, σ_n²) are kept in the units of the *normalised* targets (as
+scikit-learn does with ``normalize_y``), so that a warm start stays meaningful when the scale of
+the data changes between refits. ``predict`` returns latent f in the units of y.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solve_triangular
+
+_LOG_2PI = np.log(2.0 * np.pi)
+# Relative jitters tried in turn when a Cholesky factorisation fails (times the mean diagonal).
+_JITTERS = (0.0, 1e-12, 1e-10, 1e-8, 1e-6, 1e-4)
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Box bounds of the hyperparameter search, in normalised-target units.
+
+    The defaults keep the lengthscale between a sample spacing and the field's size, and the
+    noise between near-exact interpolation and "all noise".
+    """
+
+    lengthscale: tuple[float, float] = (0.5, 150.0)
+    signal_var: tuple[float, float] = (1e-3, 1e3)
+    noise_var: tuple[float, float] = (1e-6, 10.0)
+
+    def log_array(self) -> np.ndarray:
+        """(3, 2) bounds of (log σ_f², log l, log σ_n²)."""
+        return np.log(np.array([self.signal_var, self.lengthscale, self.noise_var], dtype=float))
+
+
+def sq_dist(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """(n, m) squared Euclidean distances between rows of A (n, 2) and B (m, 2)."""
+    dx = A[:, 0, None] - B[None, :, 0]
+    dy = A[:, 1, None] - B[None, :, 1]
+    return dx * dx + dy * dy
+
+
+def se_kernel(A: np.ndarray, B: np.ndarray, lengthscale: float, signal_var: float) -> np.ndarray:
+    """k(x, x') = σ_f² exp(−|x − x'|² / (2 l²)), Sec. II-A."""
+    return signal_var * np.exp(sq_dist(A, B) * (-0.5 / (lengthscale * lengthscale)))
+
+
+def robust_cholesky(K: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor of a symmetric PSD matrix, escalating diagonal jitter on failure."""
+    n = K.shape[0]
+    if n == 0:
+        return np.zeros((0, 0))
+    try:  # fast path, no jitter
+        L = np.linalg.cholesky(K)
+        if np.isfinite(L[-1, -1]):
+            return L
+    except np.linalg.LinAlgError:
+        pass
+    scale = max(float(np.mean(np.diag(K))), np.finfo(float).tiny)
+    for jitter in _JITTERS[1:]:
+        try:
+            L = np.linalg.cholesky(K + (jitter * scale) * np.eye(n))
+        except np.linalg.LinAlgError:
+            continue
+        if np.all(np.isfinite(L)):
+            return L
+    raise np.linalg.LinAlgError("covariance is not positive definite even with jitter")
+
+
+class GaussianProcess:
+    """A zero-mean GP with an SE kernel; targets optionally scaled (and, if asked, centred).
+
+    Parameters
+    ----------
+    lengthscale, signal_var, noise_var:
+        Initial hyperparameters l [m], σ_f², σ_n² (normalised-target units).
+    normalize_y:
+        Divide the targets by their scale before fitting. Without ``center_y`` the scale is the
+        root mean square, so the prior mean stays 0 in the units of y (the paper's GP predicts 0
+        before it has seen the hotspot); with it, the data mean is removed and the scale is the
+        standard deviation (scikit-learn's convention). A scale below ``tiny`` is replaced by 1,
+        so constant or all-zero data never divide by zero.
+    bounds:
+        Box bounds for :meth:`fit` with ``optimize=True``.
+    """
+
+    tiny = 1e-300
+
+    def __init__(
+        self,
+        lengthscale: float = 10.0,
+        signal_var: float = 1.0,
+        noise_var: float = 1e-2,
+        normalize_y: bool = True,
+        *,
+        center_y: bool = False,
+        bounds: Bounds = Bounds(),
+    ):
+        self.lengthscale = float(lengthscale)
+        self.signal_var = float(signal_var)
+        self.noise_var = float(noise_var)
+        self.normalize_y = bool(normalize_y)
+        self.center_y = bool(center_y)
+        self.bounds = bounds
+        # Fitted state.
+        self.X_ = np.zeros((0, 2))
+        self.y_ = np.zeros(0)
+        self.y_mean_ = 0.0
+        self.y_scale_ = 1.0
+        self.L_ = np.zeros((0, 0))
+        self.alpha_ = np.zeros(0)
+        self.optimizer_ok_ = True
+
+    # ---------------------------------------------------------------------------------------
+    @property
+    def theta(self) -> np.ndarray:
+        """log (σ_f², l, σ_n²)."""
+        return np.log([self.signal_var, self.lengthscale, self.noise_var])
+
+    @theta.setter
+    def theta(self, value: np.ndarray) -> None:
+        self.signal_var, self.lengthscale, self.noise_var = (float(v) for v in np.exp(value))
+
+    @property
+    def n(self) -> int:
+        return self.X_.shape[0]
+
+    def kernel(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        return se_kernel(A, B, self.lengthscale, self.signal_var)
+
+    # ---------------------------------------------------------------------------------------
+    def _normalise(self, y: np.ndarray) -> tuple[float, float]:
+        if not self.normalize_y or y.size == 0:
+            return 0.0, 1.0
+        mean = float(np.mean(y)) if self.center_y else 0.0
+        scale = float(np.sqrt(np.mean((y - mean) ** 2)))
+        if not np.isfinite(scale) or scale < self.tiny:
+            scale = 1.0
+        return mean, scale
+
+    def fit(self, X: np.ndarray, y: np.ndarray, optimize: bool = False) -> "GaussianProcess":
+        """Condition on data X (n, 2) [m], y (n,); with ``optimize`` refit θ first (warm start)."""
+        X = np.asarray(X, dtype=float).reshape(-1, 2)
+        y = np.asarray(y, dtype=float).reshape(-1)
+        if X.shape[0] != y.shape[0]:
+            raise ValueError(f"X has {X.shape[0]} rows but y has {y.shape[0]}")
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(y))):
+            raise ValueError("X and y must be finite")
+        self.X_ = X
+        self.y_mean_, self.y_scale_ = self._normalise(y)
+        self.y_ = (y - self.y_mean_) / self.y_scale_
+        if optimize and self.n > 0:
+            self._optimize()
+        self._factorise()
+        return self
+
+    def _factorise(self) -> None:
+        K = self.kernel(self.X_, self.X_)
+        K[np.diag_indices_from(K)] += self.noise_var
+        self.L_ = robust_cholesky(K)
+        self.alpha_ = solve_triangular(self.L_.T, solve_triangular(self.L_, self.y_, lower=True), lower=False)
+
+    # ---------------------------------------------------------------------------------------
+    def log_marginal_likelihood(self, theta: np.ndarray | None = None, eval_gradient: bool = False):
+        """log p(y | X, θ) of the normalised targets (R&W Eq. 2.30, Alg. 2.1 line 8).
+
+        With ``eval_gradient``, also return d/d log θ, θ = (σ_f², l, σ_n²) (R&W Eq. 5.9).
+        """
+        if theta is None:
+            theta = self.theta
+        sf2, ell, sn2 = np.exp(theta)
+        n = self.n
+        if n == 0:
+            return (0.0, np.zeros(3)) if eval_gradient else 0.0
+        D2 = sq_dist(self.X_, self.X_)
+        Kf = sf2 * np.exp(D2 * (-0.5 / (ell * ell)))
+        K = Kf.copy()
+        K[np.diag_indices_from(K)] += sn2
+        try:
+            L = robust_cholesky(K)
+        except np.linalg.LinAlgError:
+            return (-np.inf, np.zeros(3)) if eval_gradient else -np.inf
+        alpha = solve_triangular(L.T, solve_triangular(L, self.y_, lower=True), lower=False)
+        lml = -0.5 * self.y_ @ alpha - np.sum(np.log(np.diag(L))) - 0.5 * n * _LOG_2PI
+        if not eval_gradient:
+            return float(lml)
+        # ½ tr((α α^T − K^{-1}) dK/dθ_j)
+        Kinv = solve_triangular(L.T, solve_triangular(L, np.eye(n), lower=True), lower=False)
+        W = np.outer(alpha, alpha) - Kinv
+        grad = 0.5 * np.array(
+            [
+                np.sum(W * Kf),  # dK/dlog σ_f² = K_f
+                np.sum(W * Kf * D2) / (ell * ell),  # dK/dlog l = K_f ∘ D² / l²
+                sn2 * np.trace(W),  # dK/dlog σ_n² = σ_n² I
+            ]
+        )
+        return float(lml), grad
+
+    def _optimize(self) -> None:
+        """Maximise the LML over log θ by L-BFGS-B from the current θ (warm start).
+
+        Keeps the previous θ if the optimiser fails or does not improve on it.
+        """
+        from scipy.optimize import minimize  # lazy: keeps `stmcts --help` fast
+
+        bounds = self.bounds.log_array()
+        theta0 = np.clip(self.theta, bounds[:, 0], bounds[:, 1])
+        lml0 = self.log_marginal_likelihood(theta0)
+
+        def objective(th: np.ndarray) -> tuple[float, np.ndarray]:
+            lml, grad = self.log_marginal_likelihood(th, eval_gradient=True)
+            if not np.isfinite(lml):
+                return 1e300, np.zeros(3)
+            return -lml, -grad
+
+        try:
+            res = minimize(objective, theta0, jac=True, method="L-BFGS-B", bounds=bounds)
+            ok = bool(np.all(np.isfinite(res.x))) and np.isfinite(res.fun) and -res.fun >= lml0
+        except (ValueError, np.linalg.LinAlgError, FloatingPointError):
+            ok = False
+        self.optimizer_ok_ = ok
+        self.theta = res.x if ok else theta0
+
+    # ---------------------------------------------------------------------------------------
+    def predict(self, Xs: np.ndarray, full_cov: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Posterior of latent f at Xs (m, 2): mean (m,) and variance (m,) or covariance (m, m).
+
+        In the units of y; no observation noise is added. Variances are clipped at 0.
+        """
+        Xs = np.asarray(Xs, dtype=float).reshape(-1, 2)
+        s2 = self.y_scale_**2
+        Ks = self.kernel(self.X_, Xs)  # (n, m)
+        mean = Ks.T @ self.alpha_ * self.y_scale_ + self.y_mean_
+        V = solve_triangular(self.L_, Ks, lower=True) if self.n else Ks
+        if full_cov:
+            cov = self.kernel(Xs, Xs) - V.T @ V
+            cov = 0.5 * (cov + cov.T)
+            d = np.diag_indices_from(cov)
+            cov[d] = np.maximum(cov[d], 0.0)
+            return mean, cov * s2
+        var = self.signal_var - np.einsum("ij,ij->j", V, V)
+        return mean, np.maximum(var, 0.0) * s2
+
+    def posterior_cov(self, Xs: np.ndarray, given: np.ndarray | None = None) -> np.ndarray:
+        """(m, m) posterior covariance of f at Xs [units of y²], also conditioned on noisy
+        observations at the points `given` (k, 2) whose values are not needed (fantasised).
+        """
+        _, cov = self.predict(Xs, full_cov=True)
+        if given is None or len(given) == 0:
+            return cov
+        given = np.asarray(given, dtype=float).reshape(-1, 2)
+        _, joint = self.predict(np.vstack([given, Xs]), full_cov=True)
+        k = given.shape[0]
+        S_gg = joint[:k, :k] + self.noise_var * self.y_scale_**2 * np.eye(k)
+        S_gx = joint[:k, k:]
+        Lg = robust_cholesky(S_gg)
+        W = solve_triangular(Lg, S_gx, lower=True)
+        cov = joint[k:, k:] - W.T @ W
+        cov = 0.5 * (cov + cov.T)
+        d = np.diag_indices_from(cov)
+        cov[d] = np.maximum(cov[d], 0.0)
+        return cov

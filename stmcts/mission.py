@@ -1,0 +1,173 @@
+"""The one stateful loop: truth ↔ sensor ↔ model ↔ planner (Sec. V-A).
+
+Each time step t: the truth is f_t for the whole step; the robot takes ``actions_per_step``
+actions, each one plan → execute a primitive → sample along it → refit the model; then the
+metrics of step t are recorded and the hotspot moves, m_{t+1} = m_t + v(t, m_t).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from stmcts.config import Config, CurrentKind
+from stmcts.env import (
+    STREAM_PLANNER, STREAM_SENSOR, STREAM_FORECAST, ForecastCurrent, Grid, Hotspot, RotatingUniformCurrent,
+    Sensor, VortexCurrent, advance, rmse, spawn_streams,
+)
+from stmcts.gp import Bounds, GaussianProcess
+from stmcts.planners import DEFAULTS, Planner, PlannerKind, SearchParams
+from stmcts.primitives import PrimitiveLibrary
+
+#: Recovery when no primitive is valid at the root: turn in place by one division at a time.
+RECOVERY_ACTION = -1
+
+
+@dataclass
+class MissionLog:
+    """Rows of the run's tables, appended as the mission goes (plain lists of dicts)."""
+
+    metrics: list[dict] = field(default_factory=list)
+    trajectory: list[dict] = field(default_factory=list)
+    samples: list[dict] = field(default_factory=list)
+    snapshots: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
+    grid: Grid | None = None
+
+
+def make_current(cfg: Config):
+    c = cfg.env.current
+    if c.kind is CurrentKind.rotating:
+        return RotatingUniformCurrent(speed=c.speed, period=c.period)
+    return VortexCurrent(omega=2.0 * np.pi / c.period, max_speed=c.max_speed)
+
+
+def make_gp(cfg: Config) -> GaussianProcess:
+    g = cfg.gp
+    bounds = Bounds(tuple(g.lengthscale_bounds), tuple(g.signal_var_bounds), tuple(g.noise_var_bounds))
+    return GaussianProcess(g.lengthscale, g.signal_var, g.noise_var, g.normalize_y, center_y=g.center_y, bounds=bounds)
+
+
+def make_library(cfg: Config) -> PrimitiveLibrary:
+    p = cfg.primitives
+    return PrimitiveLibrary.build(p.count, p.radius, p.turning_radius, p.sample_spacing, p.divisions)
+
+
+def make_planner(cfg: Config, library: PrimitiveLibrary, grid: Grid, forecast: ForecastCurrent) -> Planner:
+    p = cfg.planner
+    selection, _ = DEFAULTS[p.kind]
+    params = SearchParams(
+        iterations=p.iterations, rollout_depth=p.rollout_depth, selection=selection, final=p.final,
+        exploration=p.exploration, time_budget_ms=p.time_budget_ms,
+    )
+    return Planner(
+        kind=p.kind, params=params, library=library, grid=grid, bounds=tuple(cfg.env.bounds),
+        lookahead=p.lookahead, predictor=cfg.predictor.kind, condition_on_path=p.arv_condition_on_path,
+        forecast_on_grid=forecast.on_grid if p.kind is PlannerKind.mpts else None,
+    )
+
+
+def _recover(library: PrimitiveLibrary, pose: np.ndarray, lo: float, hi: float, divisions: int) -> np.ndarray:
+    """Turn in place by 2π/divisions until some primitive is valid."""
+    for k in range(1, divisions + 1):
+        turned = pose.copy()
+        turned[2] = (pose[2] + 2.0 * np.pi * k / divisions + np.pi) % (2.0 * np.pi) - np.pi
+        if library.valid(turned, lo, hi).any():
+            return turned
+    raise RuntimeError(f"no primitive is valid at {pose[:2]} in any heading: the field is too small for the primitives")
+
+
+def run_mission(
+    cfg: Config,
+    on_step: Callable[[MissionLog], None] | None = None,
+    progress: bool = False,
+) -> MissionLog:
+    """Run one mission from a validated :class:`Config` and return its tables.
+
+    ``on_step`` is called with the log after every completed time step (the runner writes the
+    parquet files there, so an interrupted run keeps what it finished).
+    """
+    lo, hi = cfg.env.bounds
+    grid = Grid(lo, hi, cfg.env.grid_spacing)
+    grid_pts = grid.points()
+    ss = spawn_streams(cfg.seed)
+    sensor_rng = np.random.Generator(np.random.PCG64(ss[STREAM_SENSOR]))
+    planner_rng = np.random.Generator(np.random.PCG64(ss[STREAM_PLANNER]))
+    current = make_current(cfg)
+    forecast = ForecastCurrent(current, cfg.forecast.noise_std, grid, ss[STREAM_FORECAST])
+    hotspot = Hotspot(cfg.env.hotspot.variance)
+    sensor = Sensor(cfg.sensor.noise_std)
+    library = make_library(cfg)
+    planner = make_planner(cfg, library, grid, forecast)
+    gp = make_gp(cfg)
+
+    pose = np.array([*cfg.robot.start, cfg.robot.heading], dtype=float)
+    mean = np.array(cfg.env.hotspot.mean0, dtype=float)
+    window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=cfg.gp.window)
+    log = MissionLog(grid=grid)
+    snapshot_steps = set(cfg.output.snapshot_steps)
+    planner_name = str(cfg.planner.kind)
+
+    steps = range(cfg.mission.steps)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.mission.steps, desc=f"{planner_name} seed {cfg.seed}", unit="step", leave=False)
+    for t in steps:
+        plan_seconds = 0.0
+        iterations = 0
+        for s in range(cfg.mission.actions_per_step):
+            tic = time.perf_counter()
+            result = planner.plan(gp, pose, t, s, planner_rng)
+            plan_seconds += time.perf_counter() - tic
+            iterations += result.iterations
+            if result.action < 0:
+                pose = _recover(library, pose, lo, hi, cfg.primitives.divisions)
+                X = np.zeros((0, 2))
+                reward = np.full(2, np.nan)
+            else:
+                k = result.action
+                X = library.place_points(pose, k)
+                pose = library.end_pose(pose, k)
+                r = result.child_rewards[k]
+                reward = r if r.size == 2 else np.array([np.nan, r[0]])
+            y = sensor.observe(hotspot(X, mean), sensor_rng)
+            window.append((X, y))
+            Xw = np.vstack([w[0] for w in window])
+            yw = np.concatenate([w[1] for w in window])
+            gp.fit(Xw, yw, optimize=cfg.gp.optimize and Xw.shape[0] > 0)
+            log.trajectory.append(
+                dict(
+                    step=t, action=s, primitive=int(result.action), x=pose[0], y=pose[1], heading=pose[2],
+                    reward_hotspot=float(reward[0]), reward_arv=float(reward[1]), front_size=result.front_size,
+                    iterations=result.iterations, tree_nodes=result.nodes, tree_depth=result.max_depth,
+                    n_samples=int(X.shape[0]),
+                )
+            )
+            log.samples.extend(dict(step=t, action=s, x=float(a), y=float(b), value=float(v)) for (a, b), v in zip(X, y))
+        estimate = gp.predict(grid_pts)[0]
+        truth = hotspot(grid_pts, mean)
+        log.metrics.append(
+            dict(
+                planner=planner_name, seed=cfg.seed, step=t, rmse=rmse(estimate, truth),
+                distance=float(np.hypot(pose[0] - mean[0], pose[1] - mean[1])),
+                robot_x=pose[0], robot_y=pose[1], robot_heading=pose[2], hotspot_x=mean[0], hotspot_y=mean[1],
+                n_samples=gp.n, lengthscale=gp.lengthscale, signal_var=gp.signal_var, noise_var=gp.noise_var,
+                y_scale=gp.y_scale_, log_marginal_likelihood=gp.log_marginal_likelihood(),
+                optimizer_ok=gp.optimizer_ok_, plan_seconds=plan_seconds, iterations=iterations,
+            )
+        )
+        if t in snapshot_steps:
+            log.snapshots[t] = dict(truth=truth.reshape(grid.shape), estimate=estimate.reshape(grid.shape))
+        if on_step is not None:
+            on_step(log)
+        if bar is not None:
+            bar.update(1)
+        mean = advance(mean, current, t)
+    if bar is not None:
+        bar.close()
+    return log

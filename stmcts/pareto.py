@@ -1,0 +1,69 @@
+"""Pareto dominance and the Pareto front (Sec. IV-D), maximisation.
+
+Row i dominates row j when U[i] >= U[j] in every objective and U[i] > U[j] in at least one.
+Identical rows do not dominate each other, so ties are all on the front.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def dominates(a: np.ndarray, b: np.ndarray) -> bool:
+    """True if vector a Pareto-dominates vector b (maximisation)."""
+    a, b = np.asarray(a), np.asarray(b)
+    return bool(np.all(a >= b) and np.any(a > b))
+
+
+def _front_2d(U: np.ndarray) -> np.ndarray:
+    """Bi-objective sweep in the spirit of the paper's Algorithm 1, made exact for ties.
+
+    Sort by the first objective descending, then the second descending. Walking that order, a
+    row is dominated iff some earlier row has a strictly larger second objective, or an equal
+    second and a strictly larger first objective.
+    """
+    order = np.lexsort((-U[:, 1], -U[:, 0]))
+    first = order[0]
+    keep = [first]
+    best2 = U[first, 1]  # largest second objective seen so far
+    best1_at_best2 = U[first, 0]  # largest first objective among earlier rows with second == best2
+    for i in order[1:]:
+        u1, u2 = U[i]
+        if u2 > best2:
+            keep.append(i)
+            best2, best1_at_best2 = u2, u1
+        elif u2 == best2 and not (best1_at_best2 > u1):
+            keep.append(i)  # a duplicate of the row that set best2
+    return np.sort(np.asarray(keep, dtype=np.intp))
+
+
+def _front_nd(U: np.ndarray) -> np.ndarray:
+    """Vectorised O(K² D) non-dominance filter for any number of objectives."""
+    ge = np.all(U[:, None, :] >= U[None, :, :], axis=2)  # ge[i, j]: i >= j everywhere
+    gt = np.any(U[:, None, :] > U[None, :, :], axis=2)
+    dominated = np.any(ge & gt, axis=0)  # some i dominates j
+    return np.flatnonzero(~dominated)
+
+
+def pareto_front(U: np.ndarray) -> np.ndarray:
+    """Sorted row indices of the non-dominated rows of U (K, D), objectives maximised.
+
+    NaN rows are never on the front (unless every row is NaN, when the front is empty).
+    """
+    U = np.asarray(U, dtype=float)
+    if U.ndim == 1:
+        U = U[:, None]
+    if U.ndim != 2:
+        raise ValueError(f"U must be (K, D), got shape {U.shape}")
+    K, D = U.shape
+    if K == 0:
+        return np.zeros(0, dtype=np.intp)
+    finite = ~np.any(np.isnan(U), axis=1)
+    if not finite.all():
+        idx = np.flatnonzero(finite)
+        return idx[pareto_front(U[idx])] if idx.size else np.zeros(0, dtype=np.intp)
+    if D == 1:
+        return np.flatnonzero(U[:, 0] == U[:, 0].max())
+    if D == 2:
+        return _front_2d(U)
+    return _front_nd(U)

@@ -1,0 +1,150 @@
+"""UCT, Pareto MCTS and MPTS: one search (:mod:`stmcts.planners.search`), three reward vectors.
+
+=========  ==================================  ============  ===============
+planner    reward vector                       selection     final action
+=========  ==================================  ============  ===============
+uct        [ARV]                               UCB1          best mean
+pareto     [hotspot(estimate), ARV]            Pareto-UCB    Pareto front
+mpts       [hotspot(forecast τ ahead), ARV]    Pareto-UCB    Pareto front
+=========  ==================================  ============  ===============
+
+The planners see the GP, the primitive library and the *forecast* current; never the truth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Callable
+
+import numpy as np
+
+from stmcts.env import Grid
+from stmcts.gp import GaussianProcess
+from stmcts.planners.search import FinalRule, Problem, SearchParams, SearchResult, Selection, search
+from stmcts.predictor import PredictorKind, predict
+from stmcts.primitives import PrimitiveLibrary
+from stmcts.rewards import Conditioning, PathInformation, hotspot_reward
+
+__all__ = [
+    "FinalRule", "PathProblem", "Planner", "PlannerKind", "Problem", "RobotState", "SearchParams",
+    "SearchResult", "Selection", "search",
+]
+
+
+class PlannerKind(StrEnum):
+    uct = "uct"
+    pareto = "pareto"
+    mpts = "mpts"
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """A search state: pose (3,), the library placed there (K, M, 2), its validity (K,), and
+    the ARV conditioning set of the node (None when ARV ignores the path)."""
+
+    pose: np.ndarray
+    points: np.ndarray
+    valid: np.ndarray
+    cond: Conditioning | None
+
+
+class PathProblem:
+    """The informative-path-planning problem of one decision, for :func:`search`.
+
+    Objectives, in order: [hotspot] if a field is given, then ARV (the paper's [f_hotspot, f_ARV]).
+    """
+
+    def __init__(
+        self,
+        library: PrimitiveLibrary,
+        bounds: tuple[float, float],
+        info: PathInformation,
+        field: np.ndarray | None,
+        grid: Grid,
+        condition_on_path: bool = True,
+    ):
+        self.library = library
+        self.lo, self.hi = bounds
+        self.info = info
+        self.field = field
+        self.grid = grid
+        self.condition_on_path = condition_on_path
+        self.n_actions = library.size
+        self.n_objectives = 2 if field is not None else 1
+        self._counts = library.counts
+
+    def state_at(self, pose: np.ndarray, cond: Conditioning | None) -> RobotState:
+        pts = self.library.place_points(pose)
+        valid = np.all((pts >= self.lo) & (pts <= self.hi), axis=(1, 2))
+        return RobotState(pose, pts, valid, cond)
+
+    def root(self, pose: np.ndarray) -> RobotState:
+        return self.state_at(np.asarray(pose, dtype=float), self.info.root)
+
+    def valid(self, state: RobotState) -> np.ndarray:
+        return state.valid
+
+    def step(self, state: RobotState, action: int, need_next: bool) -> tuple[np.ndarray, RobotState | None]:
+        X = state.points[action, : self._counts[action]]
+        cond = state.cond if self.condition_on_path else self.info.root
+        extend = need_next and self.condition_on_path
+        value, child_cond = self.info.evaluate(cond, action, X, extend=extend)
+        r = np.array([hotspot_reward(self.field, self.grid, X), value]) if self.field is not None else np.array([value])
+        if not need_next:
+            return r, None
+        return r, self.state_at(self.library.end_pose(state.pose, action), child_cond)
+
+
+def lookahead_steps(lookahead: str | int, action_index: int) -> int:
+    """τ for the s-th action of a time step: s itself ('action_index', the paper) or a fixed int."""
+    if lookahead == "action_index":
+        return action_index
+    return int(lookahead)
+
+
+@dataclass
+class Planner:
+    """Plans one action: builds the rewards from the model (and forecast), then searches."""
+
+    kind: PlannerKind
+    params: SearchParams
+    library: PrimitiveLibrary
+    grid: Grid
+    bounds: tuple[float, float]
+    lookahead: str = "action_index"
+    predictor: PredictorKind = PredictorKind.median_shift
+    condition_on_path: bool = True
+    forecast_on_grid: Callable[[int], np.ndarray] | None = None  # t -> (ny, nx, 2) forecast v̂
+
+    def hotspot_field(self, gp: GaussianProcess, t: int, action_index: int) -> np.ndarray | None:
+        """The field the hotspot reward averages: none (UCT), the estimate (Pareto MCTS), or the
+        estimate predicted τ steps ahead with the forecast current (MPTS)."""
+        if self.kind is PlannerKind.uct:
+            return None
+        estimate = gp.predict(self.grid.points())[0].reshape(self.grid.shape)
+        if self.kind is PlannerKind.pareto:
+            return estimate
+        tau = lookahead_steps(self.lookahead, action_index)
+        if tau == 0:
+            return estimate
+        if self.forecast_on_grid is None:
+            raise ValueError("MPTS needs a forecast current")
+        return predict(estimate, self.forecast_on_grid, t, tau, self.grid, self.predictor)
+
+    def problem(self, gp: GaussianProcess, t: int, action_index: int) -> PathProblem:
+        local = [self.library.points[k, : self.library.counts[k]] for k in range(self.library.size)]
+        info = PathInformation(gp, local)
+        field = self.hotspot_field(gp, t, action_index)
+        return PathProblem(self.library, self.bounds, info, field, self.grid, self.condition_on_path)
+
+    def plan(self, gp: GaussianProcess, pose: np.ndarray, t: int, action_index: int, rng: np.random.Generator) -> SearchResult:
+        problem = self.problem(gp, t, action_index)
+        return search(problem, problem.root(pose), self.params, rng)
+
+
+DEFAULTS: dict[PlannerKind, tuple[Selection, FinalRule]] = {
+    PlannerKind.uct: (Selection.ucb1, FinalRule.best_mean),
+    PlannerKind.pareto: (Selection.pareto_ucb, FinalRule.pareto_front),
+    PlannerKind.mpts: (Selection.pareto_ucb, FinalRule.pareto_front),
+}

@@ -1,0 +1,84 @@
+"""The environment simulator (Sec. IV-A): from an estimate on the grid and the *forecast*
+current, predict the field 1, 2, ... steps ahead.
+
+Two predictors:
+
+* ``median_shift`` (the paper, Sec. V-A): cells whose estimate exceeds the median of the field
+  are displaced by the forecast current at that cell, and the field is rebuilt on the grid by
+  bilinear splatting; cells that receive nothing keep the median (the field's background).
+* ``advect``: semi-Lagrangian, f̂^{t+1}(x) = f̂^t(x − v̂(t, x)); also right for currents that
+  vary in space.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from typing import Callable
+
+import numpy as np
+
+from stmcts.env import Grid, bilinear
+
+
+class PredictorKind(StrEnum):
+    median_shift = "median_shift"
+    advect = "advect"
+
+
+def median_shift(field: np.ndarray, velocity: np.ndarray, grid: Grid) -> np.ndarray:
+    """One step of the paper's predictor. field (ny, nx); velocity (ny, nx, 2) [m/step]."""
+    med = float(np.median(field))
+    hot = field > med
+    out = np.where(hot, med, field)
+    if not hot.any():
+        return out
+    iy, ix = np.nonzero(hot)
+    vals = field[iy, ix]
+    # target position in cell units
+    u = ix + velocity[iy, ix, 0] / grid.spacing
+    v = iy + velocity[iy, ix, 1] / grid.spacing
+    i0, j0 = np.floor(u).astype(np.intp), np.floor(v).astype(np.intp)
+    fu, fv = u - i0, v - j0
+    ny, nx = field.shape
+    acc = np.zeros(field.size)
+    wsum = np.zeros(field.size)
+    for di, dj, w in ((0, 0, (1 - fu) * (1 - fv)), (1, 0, fu * (1 - fv)), (0, 1, (1 - fu) * fv), (1, 1, fu * fv)):
+        ii, jj = i0 + di, j0 + dj
+        ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
+        flat = jj[ok] * nx + ii[ok]
+        np.add.at(acc, flat, w[ok] * vals[ok])
+        np.add.at(wsum, flat, w[ok])
+    acc, wsum = acc.reshape(field.shape), wsum.reshape(field.shape)
+    # Normalised splatting; a cell covered by less than a quarter of a source cell stays background.
+    covered = wsum > 0.25
+    out[covered] = np.maximum(acc[covered] / wsum[covered], med)
+    return out
+
+
+def advect(field: np.ndarray, velocity: np.ndarray, grid: Grid) -> np.ndarray:
+    """One semi-Lagrangian step: sample the field upstream at x − v̂(x) (bilinear, edge-clamped)."""
+    pts = grid.points() - velocity.reshape(-1, 2)
+    return bilinear(field, grid, pts).reshape(field.shape)
+
+
+PREDICTORS: dict[PredictorKind, Callable[[np.ndarray, np.ndarray, Grid], np.ndarray]] = {
+    PredictorKind.median_shift: median_shift,
+    PredictorKind.advect: advect,
+}
+
+
+def predict(
+    estimate: np.ndarray,
+    velocity_at: Callable[[int], np.ndarray],
+    t0: int,
+    steps: int,
+    grid: Grid,
+    kind: PredictorKind = PredictorKind.median_shift,
+) -> np.ndarray:
+    """f̂^{t0+steps}: `steps` applications of the predictor to the estimate at t0, the k-th
+    with the forecast velocity on the grid `velocity_at(t0 + k)` (ny, nx, 2)."""
+    step = PREDICTORS[PredictorKind(kind)]
+    field = np.asarray(estimate, dtype=float)
+    for k in range(steps):
+        field = step(field, velocity_at(t0 + k), grid)
+    return field

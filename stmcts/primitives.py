@@ -1,0 +1,94 @@
+"""The motion-primitive library (Sec. IV-B): Dubins paths from the robot to endpoints on a circle.
+
+The library is built once in the robot's own frame (pose (0, 0, 0)) and placed at any pose by a
+rotation and a translation; the SE kernel's invariance under both is what lets the planner
+precompute each primitive's own kernel block once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from stmcts.dubins import DubinsPath, shortest_path
+
+
+def endpoint_angles(count: int, divisions: int) -> np.ndarray:
+    """The `count` endpoint bearings [rad] closest to straight ahead among `divisions` bearings
+    that evenly divide the circle; the rest (those behind the robot) are dropped.
+
+    An odd count includes straight ahead; an even count is offset by half a division so the fan
+    stays symmetric. The bearing straight behind is never used.
+    """
+    if not 1 <= count < divisions:
+        raise ValueError(f"primitives.count must be in [1, divisions={divisions}), got {count}")
+    step = 2.0 * np.pi / divisions
+    half = (count - 1) / 2.0
+    return step * (np.arange(count) - half)
+
+
+@dataclass(frozen=True)
+class PrimitiveLibrary:
+    """K primitives in the robot frame.
+
+    Attributes
+    ----------
+    paths: the K Dubins paths from (0, 0, 0).
+    points: (K, M, 2) sample points [m] of each path, the start excluded (it was sampled by the
+        previous action) and the end included; rows beyond a path's own count repeat its end.
+    counts: (K,) number of sample points per path, M = counts.max().
+    ends: (K, 3) end poses (dx, dy, dheading).
+    """
+
+    paths: tuple[DubinsPath, ...]
+    points: np.ndarray
+    counts: np.ndarray
+    ends: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return len(self.paths)
+
+    @classmethod
+    def build(
+        cls, count: int = 11, radius: float = 2.5, turning_radius: float = 0.5, sample_spacing: float = 0.5,
+        divisions: int = 16,
+    ) -> "PrimitiveLibrary":
+        for name, value in (("radius", radius), ("turning_radius", turning_radius), ("sample_spacing", sample_spacing)):
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"primitives.{name} must be a finite number > 0, got {value}")
+        paths, pts = [], []
+        for a in endpoint_angles(count, divisions):
+            path = shortest_path((0.0, 0.0, 0.0), (radius * np.cos(a), radius * np.sin(a), a), turning_radius)
+            paths.append(path)
+            pts.append(path.sample(sample_spacing)[1:, :2])
+        counts = np.array([p.shape[0] for p in pts])
+        M = int(counts.max())
+        points = np.stack([np.vstack([p, np.repeat(p[-1:], M - p.shape[0], axis=0)]) for p in pts])
+        ends = np.array([p.end() for p in paths])
+        ends[:, 2] = (ends[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        return cls(tuple(paths), points, counts, ends)
+
+    # -------------------------------------------------------------------------------------------
+    def place_points(self, pose: np.ndarray, k: int | None = None) -> np.ndarray:
+        """World sample points of primitive k at pose: (counts[k], 2); of all: (K, M, 2)."""
+        x, y, th = pose
+        c, s = np.cos(th), np.sin(th)
+        R = np.array([[c, s], [-s, c]])  # row vectors: p_world = p_local @ R + t
+        if k is None:
+            return self.points @ R + (x, y)
+        return self.points[k, : self.counts[k]] @ R + (x, y)
+
+    def end_pose(self, pose: np.ndarray, k: int) -> np.ndarray:
+        """(3,) pose after executing primitive k from pose, heading wrapped to (−π, π]."""
+        x, y, th = pose
+        dx, dy, dth = self.ends[k]
+        c, s = np.cos(th), np.sin(th)
+        h = (th + dth + np.pi) % (2 * np.pi) - np.pi
+        return np.array([x + c * dx - s * dy, y + s * dx + c * dy, h])
+
+    def valid(self, pose: np.ndarray, lo: float, hi: float) -> np.ndarray:
+        """(K,) bool: primitives whose every sample point stays inside [lo, hi]²."""
+        pts = self.place_points(pose)
+        return np.all((pts >= lo) & (pts <= hi), axis=(1, 2))

@@ -1,0 +1,124 @@
+"""One job inside Hydra: validate, run the mission, write the run folder, report.
+
+Between time steps the tables are rewritten atomically, so a run killed at any moment leaves
+valid parquet files of every completed step; Ctrl-C or SIGTERM also marks the manifest
+``interrupted`` (exit 130 / 143), and an exception marks it ``failed``.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from stmcts.config import Config, ConfigError, to_config
+
+log = logging.getLogger("stmcts")
+
+
+class _Terminated(Exception):
+    """SIGTERM, turned into an exception so the run folder is finalised like on Ctrl-C."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
+def summary(cfg: Config, metrics, wall: float, folder: Path) -> str:
+    r = np.asarray([m["rmse"] for m in metrics])
+    d = np.asarray([m["distance"] for m in metrics])
+    return (
+        f"{cfg.planner.kind} seed={cfg.seed}: mean RMSE {r.mean():.4g}, final RMSE {r[-1]:.4g}, "
+        f"mean distance {d.mean():.1f} m, wall {wall:.1f} s -> {folder}"
+    )
+
+
+def run_to_folder(cfg: Config, folder: Path, progress: bool = False, overrides: list[str] | None = None) -> dict:
+    """Run one mission writing its tables and manifest into `folder`; return the manifest."""
+    from stmcts import io
+    from stmcts.mission import run_mission
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    manifest = io.new_manifest(cfg.seed, str(cfg.planner.kind), overrides or [])
+    io.write_json(manifest, folder / io.MANIFEST)
+    start = time.perf_counter()
+
+    def finish(status: str, steps: int) -> None:
+        manifest.update(
+            status=status, steps_completed=steps, wall_seconds=round(time.perf_counter() - start, 3),
+            finished=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        )
+        io.write_json(manifest, folder / io.MANIFEST)
+
+    state = {"steps": 0}
+
+    def on_step(mlog) -> None:
+        io.write_tables(mlog, folder, names=("metrics", "trajectory", "samples"))
+        if mlog.metrics[-1]["step"] in mlog.snapshots:
+            io.write_tables(mlog, folder, names=("snapshots",))
+        state["steps"] = len(mlog.metrics)
+        manifest["steps_completed"] = state["steps"]
+
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
+    try:
+        mlog = run_mission(cfg, on_step=on_step, progress=progress)
+        io.write_tables(mlog, folder)
+    except KeyboardInterrupt:
+        finish(io.Status.interrupted, state["steps"])
+        log.warning("interrupted after %d completed steps; %s keeps them", state["steps"], folder)
+        raise SystemExit(130)
+    except _Terminated:
+        finish(io.Status.interrupted, state["steps"])
+        log.warning("terminated after %d completed steps; %s keeps them", state["steps"], folder)
+        raise SystemExit(143)
+    except Exception:
+        finish(io.Status.failed, state["steps"])
+        raise
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    finish(io.Status.completed, state["steps"])
+    manifest["summary"] = summary(cfg, mlog.metrics, manifest["wall_seconds"], folder)
+    io.write_json(manifest, folder / io.MANIFEST)
+    return manifest
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def run_job(dcfg) -> float:
+    """The body of the Hydra app; returns the mission's mean RMSE (for sweepers)."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    hc = HydraConfig.get()
+    multirun = hc.mode == RunMode.MULTIRUN
+    try:
+        cfg = to_config(dcfg)
+    except ConfigError as e:
+        print(f"stmcts: error: {e}", file=sys.stderr)
+        raise SystemExit(2)
+    progress = cfg.output.progress
+    if progress is None:
+        progress = (not multirun) and sys.stderr.isatty()
+    folder = Path(hc.runtime.output_dir)
+    if progress:
+        from tqdm.contrib.logging import logging_redirect_tqdm
+
+        with logging_redirect_tqdm():
+            manifest = run_to_folder(cfg, folder, progress=True, overrides=list(hc.overrides.task))
+    else:
+        manifest = run_to_folder(cfg, folder, overrides=list(hc.overrides.task))
+    log.info(manifest["summary"])
+    import pandas as pd
+
+    return float(pd.read_parquet(folder / "metrics.parquet")["rmse"].mean())

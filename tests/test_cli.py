@@ -1,0 +1,69 @@
+"""`stmcts run` through the real CLI in a subprocess."""
+
+import json
+
+import pandas as pd
+import pytest
+
+from conftest import TINY
+
+
+def test_help_is_fast_and_lists_commands(cli):
+    r = cli(["--help"])
+    assert r.returncode == 0 and "stmcts run" in r.stdout and "stmcts plot" in r.stdout
+
+
+def test_run_writes_the_run_folder(cli, tmp_path):
+    r = cli(["run", "planner=pareto", "seed=3", *TINY, "hydra.run.dir=out"])
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "out"
+    for f in ("metrics.parquet", "trajectory.parquet", "samples.parquet", "manifest.json", ".hydra/config.yaml", "stmcts.log"):
+        assert (out / f).exists(), f
+    m = pd.read_parquet(out / "metrics.parquet")
+    assert list(m["step"]) == [0, 1] and set(m["planner"]) == {"pareto"} and set(m["seed"]) == {3}
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["status"] == "completed" and man["seed"] == 3 and man["steps_completed"] == 2
+    assert "numpy" in man["versions"] and man["wall_seconds"] > 0
+    assert "pareto seed=3: mean RMSE" in r.stdout + r.stderr
+    assert not list(out.glob(".*.tmp"))
+
+
+@pytest.mark.parametrize(
+    "override, needle",
+    [
+        ("planner=mptss", "planner=mptss is not an option; allowed: mpts, pareto, uct"),
+        ("seed=abc", "seed=abc"),
+        ("planner.iterations=0", "planner.iterations=0"),
+        ("planner.iterations=-5", "planner.iterations=-5"),
+        ("mission.steps=0", "mission.steps=0"),
+        ("forecast.noise_std=-1", "forecast.noise_std=-1"),
+        ("primitives.count=0", "primitives.count=0"),
+        ("primitives.turning_radius=0", "primitives.turning_radius=0"),
+        ("robot.start=[100,0]", "robot.start"),
+        ("forecast.noise_std=inf", "forecast.noise_std=inf"),
+        ("planner.iterationz=3", "unknown key 'planner.iterationz'"),
+    ],
+)
+def test_bad_input_one_line_exit_2_nothing_written(cli, tmp_path, override, needle):
+    r = cli(["run", override])
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("stmcts: error:") and needle in lines[0], r.stderr
+    assert not (tmp_path / "outputs").exists()
+
+
+def test_bad_value_in_a_sweep_is_caught_before_any_job(cli, tmp_path):
+    r = cli(["run", "-m", "planner=uct,mpts", "planner.iterations=5,0"])
+    assert r.returncode == 2 and "planner.iterations=0" in r.stderr
+    assert not (tmp_path / "outputs").exists() and not (tmp_path / "multirun").exists()
+
+
+def test_multirun_gives_each_job_its_own_folder(cli, tmp_path):
+    r = cli(["run", "-m", "planner=uct,mpts", "seed=0,1", *TINY, "hydra.sweep.dir=sweep"])
+    assert r.returncode == 0, r.stderr
+    jobs = sorted(p.name for p in (tmp_path / "sweep").iterdir() if p.is_dir())
+    assert jobs == ["0_uct_seed0", "1_uct_seed1", "2_mpts_seed0", "3_mpts_seed1"]
+    for j in jobs:
+        man = json.loads((tmp_path / "sweep" / j / "manifest.json").read_text())
+        assert man["status"] == "completed"

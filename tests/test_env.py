@@ -1,0 +1,79 @@
+import numpy as np
+import pytest
+
+from stmcts.env import (
+    CALIBRATED_VARIANCE, ForecastCurrent, Grid, Hotspot, RotatingUniformCurrent, Sensor, VortexCurrent,
+    advance, bilinear, rmse, spawn_streams,
+)
+
+
+def test_zero_estimate_rmse_matches_paper():
+    """Sec. V-B: an all-zero estimate has RMSE 0.000255 on the 1 m grid."""
+    grid = Grid()
+    truth = Hotspot(CALIBRATED_VARIANCE)(grid.points(), np.array([0.0, -50.0]))
+    assert grid.shape == (151, 151)
+    assert rmse(np.zeros_like(truth), truth) == pytest.approx(2.55e-4, rel=1e-4)
+
+
+def test_hotspot_is_a_normalised_density():
+    h = Hotspot(20.0)
+    g = Grid(-40, 40, 0.25)
+    f = h(g.points(), np.array([1.0, -2.0]))
+    assert f.sum() * 0.25**2 == pytest.approx(1.0, rel=1e-6)
+    assert f.max() == pytest.approx(1 / (2 * np.pi * 20.0), rel=1e-3)
+
+
+def test_hotspot_makes_one_lap_in_60_steps():
+    cur = RotatingUniformCurrent(5.0, 60)
+    m0 = np.array([0.0, -50.0])
+    path = [m0]
+    for t in range(60):
+        path.append(advance(path[-1], cur, t))
+    path = np.array(path)
+    np.testing.assert_allclose(path[-1], m0, atol=1e-9)
+    # a regular 60-gon of side 5: circumradius 5 / (2 sin(pi/60)) ≈ 47.8 m
+    centre = path[:-1].mean(axis=0)
+    radius = np.linalg.norm(path[:-1] - centre, axis=1)
+    np.testing.assert_allclose(radius, 5 / (2 * np.sin(np.pi / 60)), rtol=1e-9)
+
+
+def test_current_shape_and_spatially_varying_field():
+    xy = np.random.default_rng(0).uniform(-50, 50, (7, 2))
+    assert RotatingUniformCurrent()(3, xy).shape == (7, 2)
+    v = VortexCurrent()(0, xy)
+    assert v.shape == (7, 2)
+    np.testing.assert_allclose(np.sum(v * xy, axis=1), 0, atol=1e-9)  # tangential
+    assert not np.allclose(v[0], v[1])
+
+
+def test_forecast_noise_depends_on_seed_and_time_only():
+    grid = Grid(-10, 10, 1.0)
+    cur = RotatingUniformCurrent()
+    ss = spawn_streams(4)[0]
+    a = ForecastCurrent(cur, 0.5, grid, ss)
+    b = ForecastCurrent(cur, 0.5, grid, spawn_streams(4)[0])
+    b.noise(9)  # a different query order must not change anything
+    np.testing.assert_array_equal(a.on_grid(3), b.on_grid(3))
+    assert not np.array_equal(a.noise(3), a.noise(4))
+    c = ForecastCurrent(cur, 0.5, grid, spawn_streams(5)[0])
+    assert not np.array_equal(a.noise(3), c.noise(3))
+    eps = a.on_grid(3) - cur(3, grid.points()).reshape(*grid.shape, 2)
+    assert eps.std() == pytest.approx(0.5, rel=0.15)
+
+
+def test_sensor_same_seed_same_draws():
+    s = Sensor(1e-5)
+    truth = np.linspace(0, 1e-3, 50)
+    y1 = s.observe(truth, np.random.default_rng(spawn_streams(1)[1]))
+    y2 = s.observe(truth, np.random.default_rng(spawn_streams(1)[1]))
+    np.testing.assert_array_equal(y1, y2)
+    assert np.std(y1 - truth) == pytest.approx(1e-5, rel=0.3)
+
+
+def test_bilinear_exact_on_linear_fields_and_nodes():
+    g = Grid(-5, 5, 0.5)
+    P = g.points()
+    field = (2.0 * P[:, 0] - 3.0 * P[:, 1] + 1.0).reshape(g.shape)
+    q = np.random.default_rng(1).uniform(-5, 5, (100, 2))
+    np.testing.assert_allclose(bilinear(field, g, q), 2 * q[:, 0] - 3 * q[:, 1] + 1, atol=1e-12)
+    np.testing.assert_allclose(bilinear(field, g, P), field.ravel(), atol=1e-12)

@@ -1,0 +1,169 @@
+"""The GP against scikit-learn's GaussianProcessRegressor (an independent implementation)."""
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from sklearn.gaussian_process import GaussianProcessRegressor
+from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+from stmcts.gp import GaussianProcess
+
+
+def _data(n, seed=0):
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(-20, 20, (n, 2))
+    y = np.exp(-np.sum((X - 3) ** 2, axis=1) / 50) + 0.05 * rng.standard_normal(n)
+    return X, y
+
+
+def _sk(ell, sf2, sn2, normalize_y=False):
+    """sklearn's GP at these hyperparameters (kernel theta free, so its LML(theta) is callable)."""
+    b = (1e-12, 1e12)
+    k = ConstantKernel(sf2, b) * RBF(ell, b) + WhiteKernel(sn2, b)
+    return GaussianProcessRegressor(k, alpha=0.0, optimizer=None, normalize_y=normalize_y)
+
+
+@pytest.mark.parametrize("normalize", [False, True])
+def test_predictions_match_sklearn(normalize):
+    X, y = _data(40)
+    Xs = np.random.default_rng(1).uniform(-25, 25, (30, 2))
+    ell, sf2, sn2 = 6.0, 1.3, 0.02
+    gp = GaussianProcess(ell, sf2, sn2, normalize_y=normalize, center_y=normalize).fit(X, y)
+    sk = _sk(ell, sf2, sn2, normalize).fit(X, y)
+    mu_sk, cov_sk = sk.predict(Xs, return_cov=True)
+    # sklearn's predictive covariance includes the WhiteKernel at the test points; ours is latent f.
+    cov_sk = cov_sk - sn2 * (np.std(y) ** 2 if normalize else 1.0) * np.eye(len(Xs))
+    mu, cov = gp.predict(Xs, full_cov=True)
+    _, var = gp.predict(Xs)
+    np.testing.assert_allclose(mu, mu_sk, rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(cov, cov_sk, rtol=1e-7, atol=1e-11)
+    np.testing.assert_allclose(var, np.diag(cov_sk), rtol=1e-7, atol=1e-11)
+    assert gp.log_marginal_likelihood() == pytest.approx(sk.log_marginal_likelihood_value_, rel=1e-8)
+
+
+def test_lml_and_gradient_match_sklearn_and_finite_differences():
+    X, y = _data(30, seed=2)
+    gp = GaussianProcess(4.0, 0.7, 0.05, normalize_y=False).fit(X, y)
+    sk = _sk(4.0, 0.7, 0.05).fit(X, y)
+    lml, grad = gp.log_marginal_likelihood(gp.theta, eval_gradient=True)
+    # sklearn's theta order for C * RBF + White is (log σ_f², log l, log σ_n²): the same as ours.
+    lml_sk, grad_sk = sk.log_marginal_likelihood(gp.theta, eval_gradient=True)
+    assert lml == pytest.approx(lml_sk, rel=1e-10)
+    np.testing.assert_allclose(grad, grad_sk, rtol=1e-7)
+    h = 1e-6
+    fd = [(gp.log_marginal_likelihood(gp.theta + h * e) - gp.log_marginal_likelihood(gp.theta - h * e)) / (2 * h) for e in np.eye(3)]
+    np.testing.assert_allclose(grad, fd, rtol=1e-5)
+
+
+def test_optimum_is_a_local_optimum_of_sklearn_lml():
+    X, y = _data(60, seed=3)
+    gp = GaussianProcess(10.0, 1.0, 0.1, normalize_y=False)
+    lml_before = GaussianProcess(10.0, 1.0, 0.1, normalize_y=False).fit(X, y).log_marginal_likelihood()
+    gp.fit(X, y, optimize=True)
+    assert gp.optimizer_ok_
+    sk = _sk(1.0, 1.0, 1.0).fit(X, y)
+    theta = gp.theta
+    lml = sk.log_marginal_likelihood(theta)
+    assert lml >= lml_before
+    lo, hi = gp.bounds.log_array().T
+    rng = np.random.default_rng(0)
+    for _ in range(30):  # no nearby feasible point is better (to optimiser tolerance)
+        cand = np.clip(theta + rng.normal(0, 0.02, 3), lo, hi)
+        assert sk.log_marginal_likelihood(cand) <= lml + 1e-6
+    # and it agrees with sklearn's own optimiser started from the same point
+    k = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(10.0, (0.5, 150.0)) + WhiteKernel(0.1, (1e-6, 10.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref = GaussianProcessRegressor(k, alpha=0.0, n_restarts_optimizer=0).fit(X, y)
+    assert lml >= ref.log_marginal_likelihood_value_ - 1e-4
+
+
+def test_zero_variance_at_noise_free_training_points():
+    X, y = _data(15)
+    gp = GaussianProcess(5.0, 1.0, 1e-10, normalize_y=False).fit(X, y)
+    mu, var = gp.predict(X)
+    np.testing.assert_allclose(mu, y, atol=1e-4)
+    assert np.all(var < 1e-6)
+
+
+def test_scale_only_normalisation_keeps_zero_prior_mean():
+    X, y = _data(20)
+    y = y * 1e-3 + 5e-4  # all positive, like densities
+    gp = GaussianProcess(3.0, 1.0, 0.01).fit(X, y)
+    mu, var = gp.predict(np.array([[1e4, 1e4]]))
+    assert mu[0] == pytest.approx(0.0, abs=1e-18)  # far from data: back to the prior mean 0
+    assert var[0] == pytest.approx(gp.signal_var * gp.y_scale_**2, rel=1e-9)
+    gpc = GaussianProcess(3.0, 1.0, 0.01, center_y=True).fit(X, y)
+    assert gpc.predict(np.array([[1e4, 1e4]]))[0][0] == pytest.approx(np.mean(y), rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    "X, y",
+    [
+        (np.zeros((0, 2)), np.zeros(0)),
+        (np.array([[1.0, 2.0]]), np.array([3e-4])),
+        (np.array([[1.0, 2.0]] * 5), np.full(5, 1e-3)),  # duplicates, constant y
+        (np.random.default_rng(0).uniform(-5, 5, (10, 2)), np.full(10, 1e-20)),
+        (np.random.default_rng(0).uniform(-5, 5, (10, 2)), np.zeros(10)),
+    ],
+)
+@pytest.mark.parametrize("optimize", [False, True])
+def test_degenerate_data_gives_finite_results(X, y, optimize):
+    gp = GaussianProcess().fit(X, y, optimize=optimize)
+    Xs = np.random.default_rng(2).uniform(-10, 10, (8, 2))
+    mu, cov = gp.predict(Xs, full_cov=True)
+    _, var = gp.predict(Xs)
+    assert np.all(np.isfinite(mu)) and np.all(np.isfinite(cov)) and np.all(var >= 0)
+    assert np.isfinite(gp.log_marginal_likelihood())
+    if np.all(y == 0):
+        np.testing.assert_array_equal(mu, 0.0)  # "predicts 0 before it has seen the hotspot"
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(0, 12),
+    ell=st.floats(0.01, 1e3),
+    sf2=st.floats(1e-6, 1e6),
+    sn2=st.floats(1e-12, 1e2),
+    scale=st.sampled_from([0.0, 1e-20, 1e-5, 1.0, 1e6]),
+    dup=st.booleans(),
+)
+def test_never_nan_or_negative_variance(n, ell, sf2, sn2, scale, dup):
+    rng = np.random.default_rng(n)
+    X = rng.uniform(-10, 10, (n, 2))
+    if dup and n > 1:
+        X[1:] = X[0]
+    y = scale * rng.standard_normal(n)
+    gp = GaussianProcess(ell, sf2, sn2).fit(X, y)
+    mu, cov = gp.predict(rng.uniform(-10, 10, (5, 2)), full_cov=True)
+    assert np.all(np.isfinite(mu)) and np.all(np.isfinite(cov))
+    assert np.all(np.diag(cov) >= 0)
+
+
+def test_fantasised_conditioning_matches_sklearn_on_augmented_inputs():
+    X, y = _data(12)
+    G = np.random.default_rng(5).uniform(-20, 20, (6, 2))
+    Xs = np.random.default_rng(6).uniform(-20, 20, (5, 2))
+    gp = GaussianProcess(5.0, 1.0, 0.05, normalize_y=False).fit(X, y)
+    got = gp.posterior_cov(Xs, given=G)
+    # The posterior covariance never depends on y: fit sklearn on [X; G] with arbitrary targets.
+    sk = _sk(5.0, 1.0, 0.05).fit(np.vstack([X, G]), np.concatenate([y, np.zeros(6)]))
+    _, cov = sk.predict(Xs, return_cov=True)
+    np.testing.assert_allclose(got, cov - 0.05 * np.eye(5), rtol=1e-7, atol=1e-12)
+
+
+def test_failed_optimiser_keeps_previous_hyperparameters(monkeypatch):
+    import scipy.optimize
+
+    X, y = _data(20)
+    gp = GaussianProcess(7.0, 2.0, 0.3, normalize_y=False)
+
+    def boom(*a, **k):
+        raise ValueError("optimiser exploded")
+
+    monkeypatch.setattr(scipy.optimize, "minimize", boom)
+    gp.fit(X, y, optimize=True)
+    assert not gp.optimizer_ok_
+    assert (gp.lengthscale, gp.signal_var, gp.noise_var) == pytest.approx((7.0, 2.0, 0.3))

@@ -1,0 +1,84 @@
+import dataclasses
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from stmcts.config import Config, MissionConfig, PlannerConfig
+from stmcts.env import ForecastCurrent, Grid, RotatingUniformCurrent, spawn_streams
+from stmcts.io import tables
+from stmcts.mission import run_mission
+from stmcts.planners import FinalRule, PlannerKind
+
+TIMING = ["plan_seconds"]
+
+
+def cfg_for(kind="mpts", seed=0, steps=3, **planner):
+    final = FinalRule.best_mean if kind == "uct" else FinalRule.pareto_front
+    p = PlannerConfig(kind=PlannerKind(kind), final=final, iterations=20, **planner)
+    return Config(seed=seed, mission=MissionConfig(steps=steps, actions_per_step=3), planner=p)
+
+
+@pytest.mark.parametrize("kind", ["uct", "pareto", "mpts"])
+def test_same_seed_same_results(kind):
+    a = tables(run_mission(cfg_for(kind, seed=5)))
+    b = tables(run_mission(cfg_for(kind, seed=5)))
+    for name in ("trajectory", "samples", "snapshots"):
+        pd.testing.assert_frame_equal(a[name], b[name])
+    pd.testing.assert_frame_equal(a["metrics"].drop(columns=TIMING), b["metrics"].drop(columns=TIMING))
+    c = tables(run_mission(cfg_for(kind, seed=6)))
+    assert not a["samples"]["value"].equals(c["samples"]["value"])
+
+
+def test_planners_share_truth_and_forecast_for_a_seed():
+    runs = {k: tables(run_mission(cfg_for(k, seed=2))) for k in ("uct", "pareto", "mpts")}
+    ref = runs["uct"]["metrics"][["hotspot_x", "hotspot_y"]]
+    for k in ("pareto", "mpts"):
+        pd.testing.assert_frame_equal(runs[k]["metrics"][["hotspot_x", "hotspot_y"]], ref)
+    # the forecast noise of a time step is a function of the seed and t only
+    g = Grid()
+    f1 = ForecastCurrent(RotatingUniformCurrent(), 0.45, g, spawn_streams(2)[0])
+    f2 = ForecastCurrent(RotatingUniformCurrent(), 0.45, g, spawn_streams(2)[0])
+    np.testing.assert_array_equal(f1.noise(7), f2.noise(7))
+
+
+def test_tables_have_the_documented_columns():
+    t = tables(run_mission(cfg_for("mpts", steps=2)))
+    need = {
+        "metrics": ["planner", "seed", "step", "rmse", "distance", "robot_x", "robot_y", "robot_heading", "hotspot_x",
+                    "hotspot_y", "n_samples", "lengthscale", "signal_var", "noise_var", "log_marginal_likelihood",
+                    "plan_seconds", "iterations"],
+        "trajectory": ["step", "action", "primitive", "x", "y", "heading", "reward_hotspot", "reward_arv", "front_size"],
+        "samples": ["step", "x", "y", "value"],
+    }
+    for name, cols in need.items():
+        assert set(cols) <= set(t[name].columns), name
+    assert len(t["metrics"]) == 2 and len(t["trajectory"]) == 6
+    assert t["samples"].shape[0] == t["trajectory"]["n_samples"].sum()
+    assert np.isfinite(t["metrics"]["rmse"]).all()
+
+
+def test_hotspot_moves_after_each_step_and_metrics_use_the_step_truth():
+    t = tables(run_mission(cfg_for("uct", steps=3)))["metrics"]
+    np.testing.assert_allclose(t[["hotspot_x", "hotspot_y"]].iloc[0], [0.0, -50.0])
+    np.testing.assert_allclose(t[["hotspot_x", "hotspot_y"]].iloc[1], [5.0, -50.0])
+
+
+def test_window_limits_the_model_memory():
+    cfg = cfg_for("uct", steps=2)
+    cfg = dataclasses.replace(cfg, gp=dataclasses.replace(cfg.gp, window=2))
+    log = run_mission(cfg)
+    per_action = [r["n_samples"] for r in log.trajectory]
+    assert log.metrics[-1]["n_samples"] == sum(per_action[-2:])
+    cfg_all = dataclasses.replace(cfg, gp=dataclasses.replace(cfg.gp, window=None))
+    log = run_mission(cfg_all)
+    assert log.metrics[-1]["n_samples"] == sum(r["n_samples"] for r in log.trajectory)
+
+
+def test_corner_start_recovers_by_turning_in_place():
+    cfg = cfg_for("pareto", steps=1)
+    cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, start=[74.8, 74.8], heading=np.pi / 4))
+    log = run_mission(cfg)
+    first = log.trajectory[0]
+    assert first["primitive"] == -1 and first["n_samples"] == 0
+    assert all(r["primitive"] >= 0 for r in log.trajectory[1:])

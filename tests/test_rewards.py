@@ -1,0 +1,119 @@
+"""ARV against direct computation from scikit-learn posterior covariances; predictors against
+closed-form motion of a blob."""
+
+import numpy as np
+import pytest
+from sklearn.gaussian_process import GaussianProcessRegressor
+from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+from stmcts.env import Grid, Hotspot
+from stmcts.gp import GaussianProcess
+from stmcts.predictor import advect, median_shift, predict
+from stmcts.primitives import PrimitiveLibrary
+from stmcts.rewards import PathInformation, arv, hotspot_reward
+
+ELL, SF2, SN2 = 4.0, 1.0, 0.05
+
+
+def _sk_cov(X, Xs):
+    """sklearn's latent posterior covariance at Xs after observing X (values irrelevant)."""
+    k = ConstantKernel(SF2, "fixed") * RBF(ELL, "fixed") + WhiteKernel(SN2, "fixed")
+    sk = GaussianProcessRegressor(k, alpha=0.0, optimizer=None).fit(X, np.zeros(len(X)))
+    if len(X) == 0:
+        raise ValueError
+    _, cov = sk.predict(Xs, return_cov=True)
+    return cov - SN2 * np.eye(len(Xs))
+
+
+def _arv_direct(S):
+    """(tr S − tr(S − S (S + σ²I)^{-1} S)) / m, with an explicit inverse."""
+    m = len(S)
+    post = S - S @ np.linalg.inv(S + SN2 * np.eye(m)) @ S
+    return (np.trace(S) - np.trace(post)) / m
+
+
+@pytest.fixture
+def data():
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-10, 10, (20, 2))
+    return X, rng.standard_normal(20)
+
+
+def test_arv_matches_sklearn(data):
+    X, y = data
+    gp = GaussianProcess(ELL, SF2, SN2, normalize_y=False).fit(X, y)
+    path = np.column_stack([np.linspace(0, 3, 6), np.linspace(1, 2, 6)])
+    assert arv(gp, path) == pytest.approx(_arv_direct(_sk_cov(X, path)), rel=1e-9)
+    anc = np.random.default_rng(3).uniform(-2, 4, (9, 2))
+    ref = _arv_direct(_sk_cov(np.vstack([X, anc]), path))
+    assert arv(gp, path, conditioned_on=anc) == pytest.approx(ref, rel=1e-9)
+    assert arv(gp, path, conditioned_on=anc) < arv(gp, path)  # information already counted
+
+
+def test_tree_arv_along_a_plan_matches_sklearn(data):
+    """PathInformation's incremental (rank-m) conditioning along three chained primitives."""
+    X, y = data
+    gp = GaussianProcess(ELL, SF2, SN2, normalize_y=False).fit(X, y)
+    lib = PrimitiveLibrary.build()
+    info = PathInformation(gp, [lib.points[k, : lib.counts[k]] for k in range(lib.size)])
+    pose = np.array([1.0, -2.0, 0.4])
+    cond = info.root
+    seen = X
+    for k in (5, 0, 9):
+        pts = lib.place_points(pose, k)
+        value, cond = info.evaluate(cond, k, pts, extend=True)
+        assert value == pytest.approx(_arv_direct(_sk_cov(seen, pts)), rel=1e-8)
+        seen = np.vstack([seen, pts])
+        pose = lib.end_pose(pose, k)
+    np.testing.assert_allclose(cond.P, seen)
+
+
+def test_tree_arv_without_data_and_units():
+    lib = PrimitiveLibrary.build()
+    empty = GaussianProcess(ELL, SF2, SN2, normalize_y=False).fit(np.zeros((0, 2)), np.zeros(0))
+    info = PathInformation(empty, [lib.points[k, : lib.counts[k]] for k in range(lib.size)])
+    pts = lib.place_points(np.zeros(3), 5)
+    value, _ = info.evaluate(info.root, 5, pts, extend=False)
+    S = SF2 * np.exp(-0.5 * ((pts[:, None] - pts[None]) ** 2).sum(-1) / ELL**2)
+    assert value == pytest.approx(_arv_direct(S), rel=1e-9)
+    # ARV carries the units of y²: scaling y by c scales it by c² (normalised hyperparameters)
+    rng = np.random.default_rng(1)
+    Xd, yd = rng.uniform(-5, 5, (10, 2)), rng.uniform(0, 1, 10)
+    g1 = GaussianProcess(ELL, SF2, SN2).fit(Xd, yd)
+    g2 = GaussianProcess(ELL, SF2, SN2).fit(Xd, 1e-3 * yd)
+    assert arv(g2, pts) == pytest.approx(1e-6 * arv(g1, pts), rel=1e-9)
+
+
+def test_hotspot_reward_is_the_mean_over_the_path():
+    g = Grid(-20, 20, 1.0)
+    f = Hotspot(30.0)(g.points(), np.zeros(2)).reshape(g.shape)
+    X = np.array([[0.0, 0.0], [1.0, 1.0], [5.0, -2.0]])
+    exact = Hotspot(30.0)(X, np.zeros(2)).mean()
+    assert hotspot_reward(f, g, X) == pytest.approx(exact, rel=2e-2)
+
+
+def _centroid(field, grid):
+    w = np.clip(field - np.median(field), 0, None).ravel()
+    return (grid.points() * w[:, None]).sum(0) / w.sum()
+
+
+@pytest.mark.parametrize("step", [advect, median_shift])
+def test_predictors_carry_a_blob_with_a_uniform_current(step):
+    g = Grid(-40, 40, 1.0)
+    f0 = Hotspot(40.0)(g.points(), np.array([-5.0, 3.0])).reshape(g.shape)
+    v = np.broadcast_to(np.array([3.3, -1.6]), (*g.shape, 2))
+    f1 = step(f0, v, g)
+    np.testing.assert_allclose(_centroid(f1, g), [-5.0 + 3.3, 3.0 - 1.6], atol=0.15)
+    assert f1.max() == pytest.approx(f0.max(), rel=0.1)
+    f3 = predict(f0, lambda t: v, 0, 3, g, "advect" if step is advect else "median_shift")
+    np.testing.assert_allclose(_centroid(f3, g), [-5.0 + 9.9, 3.0 - 4.8], atol=0.4)
+    np.testing.assert_array_equal(predict(f0, lambda t: v, 0, 0, g), f0)
+
+
+def test_median_shift_moves_only_cells_above_the_median():
+    g = Grid(-10, 10, 1.0)
+    f = np.zeros(g.shape)
+    f[10, 10] = 1.0  # one hot cell at (0, 0)
+    v = np.broadcast_to(np.array([2.0, 0.0]), (*g.shape, 2))
+    out = median_shift(f, v, g)
+    assert out[10, 12] == 1.0 and out[10, 10] == 0.0 and out.sum() == 1.0
