@@ -175,6 +175,15 @@ def run(argv: list[str]) -> None:
 # ----------------------------------------------------------------------------------------------
 
 
+def _one_blas_thread() -> None:
+    """The search works on matrices of a few dozen rows, where BLAS threads only add overhead
+    and, with parallel jobs, oversubscribe the cores. Honour a value the user has set."""
+    import os
+
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     if not argv or argv[0] in ("-h", "--help", "help"):
@@ -182,6 +191,7 @@ def main(argv: list[str] | None = None) -> None:
         return
     cmd, rest = argv[0], argv[1:]
     if cmd == "run":
+        _one_blas_thread()
         run(rest)
     elif cmd == "plot":
         from stmcts.plot import main as plot_main

@@ -51,44 +51,92 @@ class PathInformation:
     Parameters
     ----------
     gp: the fitted model; its data and hyperparameters are frozen for the search.
-    local_blocks: per primitive k, the (m_k, m_k) prior kernel block of its own sample points
-        in the robot frame. The SE kernel only sees distances, so that block is the same at
-        every pose, and :meth:`kernel_blocks` computes it once per hyperparameter setting.
+    local_points: (K, M, 2) sample points of each primitive in the robot frame, padded past
+        ``counts[k]``; counts: (K,) number of real points per primitive.
+
+    The SE kernel only sees distances, so each primitive's own prior block K(X_k, X_k) is the
+    same at every pose: it is computed once here, not once per node.
     """
 
-    def __init__(self, gp: GaussianProcess, local_points: list[np.ndarray]):
-        self.lengthscale = gp.lengthscale
-        self.signal_var = gp.signal_var
+    def __init__(self, gp: GaussianProcess, local_points: np.ndarray, counts: np.ndarray):
         self.noise_var = gp.noise_var
         self.out_scale = gp.y_scale_**2
-        self.blocks = [se_kernel(p, p, gp.lengthscale, gp.signal_var) for p in local_points]
+        self.lengthscale, self.signal_var = gp.lengthscale, gp.signal_var
+        K, M, _ = local_points.shape
+        self.counts = np.asarray(counts)
+        self.mask = np.arange(M)[None, :] < self.counts[:, None]  # (K, M) real points
+        mask2 = self.mask[:, :, None] & self.mask[:, None, :]
+        self.mask2 = mask2
+        blocks = np.stack([se_kernel(p, p, gp.lengthscale, gp.signal_var) for p in local_points])
+        self.blocks = np.where(mask2, blocks, 0.0)  # (K, M, M), zero outside the real points
+        self.noise_eye = self.noise_var * np.eye(M)
         n = gp.n
         Linv = solve_triangular(gp.L_, np.eye(n), lower=True) if n else np.zeros((0, 0))
         self.root = Conditioning(gp.X_.copy(), Linv)
 
-    def evaluate(self, cond: Conditioning, k: int, X: np.ndarray, extend: bool) -> tuple[float, Conditioning | None]:
-        """ARV of primitive k with world sample points X (m, 2) given `cond`, and, with
-        `extend`, the conditioning of the child node that also observed X.
+    def batch(self, cond: Conditioning, points: np.ndarray) -> tuple[np.ndarray, "ArvFactors"]:
+        """ARV (K,) of every primitive with world points (K, M, 2) given `cond`, and the
+        factors that :meth:`extend` needs to condition a child on one of them."""
+        K, M, _ = points.shape
+        p = cond.P.shape[0]
+        # V = L_P^{-1} K(P, X); S = Σ(X | P) = K(X, X) − V^T V   (Eq. 2), for all K at once
+        V = (cond.Linv @ se_kernel(cond.P, points.reshape(-1, 2), self.lengthscale, self.signal_var))
+        V = V.reshape(p, K, M).transpose(1, 0, 2)  # (K, p, M)
+        S = self.blocks - np.where(self.mask2, np.matmul(V.transpose(0, 2, 1), V), 0.0)
+        # B = S + σ²I is the Schur complement of the child's kernel matrix; padded rows are
+        # decoupled (σ² on the diagonal, zeros elsewhere), so they add nothing below.
+        B = S + self.noise_eye
+        # tr Σ(X) − tr(Σ(X) − S B^{-1} S) = tr(S B^{-1} S) = sum(S ∘ B^{-1} S)   (Eq. 4)
+        values = np.einsum("kij,kij->k", S, _batched_solve(B, S)) / self.counts * self.out_scale
+        return np.maximum(values, 0.0), ArvFactors(V, B)
+
+    def extend(self, cond: Conditioning, factors: "ArvFactors", k: int, X: np.ndarray) -> Conditioning:
+        """The conditioning of the child that also observed primitive k's points X (m, 2).
+
+        chol(K_P'P' + σ²I) = [[L_P, 0], [V^T, L_s]], so its inverse is
+        [[L_P^{-1}, 0], [−L_s^{-1} V^T L_P^{-1}, L_s^{-1}]]: a rank-m block update.
         """
-        # V = L_P^{-1} K(P, X); S = Σ(X | P) = K(X, X) − V^T V   (Eq. 2)
-        Kpx = se_kernel(cond.P, X, self.lengthscale, self.signal_var)
-        V = cond.Linv @ Kpx
-        S = self.blocks[k] - V.T @ V
-        B = S.copy()
-        B[np.diag_indices_from(B)] += self.noise_var
-        Ls_inv = np.linalg.inv(robust_cholesky(B))  # m is ~6: cheaper than a triangular solve's overhead
-        T = Ls_inv @ S
-        value = float(np.sum(T * T)) / X.shape[0] * self.out_scale
-        if not extend:
-            return value, None
-        # chol(K_P'P' + σ²I) = [[L_P, 0], [V^T, L_s]], so its inverse is
-        # [[L_P^{-1}, 0], [−L_s^{-1} V^T L_P^{-1}, L_s^{-1}]].
-        p, m = cond.Linv.shape[0], X.shape[0]
+        m = X.shape[0]
+        V = factors.V[k][:, :m]
+        Ls_inv = np.linalg.inv(robust_cholesky(factors.B[k][:m, :m]))
+        p = cond.Linv.shape[0]
         Linv = np.zeros((p + m, p + m))
         Linv[:p, :p] = cond.Linv
         Linv[p:, :p] = -(Ls_inv @ V.T) @ cond.Linv
         Linv[p:, p:] = Ls_inv
-        return value, Conditioning(np.vstack([cond.P, X]), Linv)
+        return Conditioning(np.vstack([cond.P, X]), Linv)
+
+    def evaluate(self, cond: Conditioning, k: int, X: np.ndarray, extend: bool) -> tuple[float, Conditioning | None]:
+        """ARV of primitive k alone, with world sample points X (m, 2); with `extend`, also
+        the child's conditioning. (The search uses :meth:`batch`; this is the same numbers.)"""
+        M = self.mask.shape[1]
+        pts = np.zeros((self.counts.size, M, 2))
+        pts[k, : X.shape[0]] = X
+        pts[k, X.shape[0]:] = X[-1]
+        values, factors = self.batch(cond, pts)
+        return float(values[k]), (self.extend(cond, factors, k, X) if extend else None)
+
+
+def _batched_solve(B: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """B^{-1} S for stacks of SPD B (K, M, M); a singular one is solved through a jittered
+    Cholesky factor instead."""
+    try:
+        return np.linalg.solve(B, S)
+    except np.linalg.LinAlgError:
+        out = np.empty_like(S)
+        for k, (b, s) in enumerate(zip(B, S)):
+            L = robust_cholesky(b)
+            out[k] = solve_triangular(L.T, solve_triangular(L, s, lower=True), lower=False)
+        return out
+
+
+@dataclass(frozen=True)
+class ArvFactors:
+    """Per-primitive pieces of one batch: V = L_P^{-1} K(P, X_k) (K, p, M) and the Schur
+    complements B = Σ(X_k | P) + σ²I (K, M, M)."""
+
+    V: np.ndarray
+    B: np.ndarray
 
 
 def hotspot_reward(field: np.ndarray, grid: Grid, X: np.ndarray) -> float:

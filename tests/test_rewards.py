@@ -55,7 +55,7 @@ def test_tree_arv_along_a_plan_matches_sklearn(data):
     X, y = data
     gp = GaussianProcess(ELL, SF2, SN2, normalize_y=False).fit(X, y)
     lib = PrimitiveLibrary.build()
-    info = PathInformation(gp, [lib.points[k, : lib.counts[k]] for k in range(lib.size)])
+    info = PathInformation(gp, lib.points, lib.counts)
     pose = np.array([1.0, -2.0, 0.4])
     cond = info.root
     seen = X
@@ -71,7 +71,7 @@ def test_tree_arv_along_a_plan_matches_sklearn(data):
 def test_tree_arv_without_data_and_units():
     lib = PrimitiveLibrary.build()
     empty = GaussianProcess(ELL, SF2, SN2, normalize_y=False).fit(np.zeros((0, 2)), np.zeros(0))
-    info = PathInformation(empty, [lib.points[k, : lib.counts[k]] for k in range(lib.size)])
+    info = PathInformation(empty, lib.points, lib.counts)
     pts = lib.place_points(np.zeros(3), 5)
     value, _ = info.evaluate(info.root, 5, pts, extend=False)
     S = SF2 * np.exp(-0.5 * ((pts[:, None] - pts[None]) ** 2).sum(-1) / ELL**2)

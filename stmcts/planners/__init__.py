@@ -19,12 +19,12 @@ from typing import Callable
 
 import numpy as np
 
-from stmcts.env import Grid
+from stmcts.env import Grid, bilinear
 from stmcts.gp import GaussianProcess
 from stmcts.planners.search import FinalRule, Problem, SearchParams, SearchResult, Selection, search
 from stmcts.predictor import PredictorKind, predict
 from stmcts.primitives import PrimitiveLibrary
-from stmcts.rewards import Conditioning, PathInformation, hotspot_reward
+from stmcts.rewards import ArvFactors, Conditioning, PathInformation
 
 __all__ = [
     "FinalRule", "PathProblem", "Planner", "PlannerKind", "Problem", "RobotState", "SearchParams",
@@ -40,19 +40,24 @@ class PlannerKind(StrEnum):
 
 @dataclass(frozen=True)
 class RobotState:
-    """A search state: pose (3,), the library placed there (K, M, 2), its validity (K,), and
-    the ARV conditioning set of the node (None when ARV ignores the path)."""
+    """A search state: pose (3,), validity (K,) and reward vectors (K, D) of every primitive
+    from here, and what a child needs: the placed points (K, M, 2), the ARV conditioning of
+    this node and the batch factors (None when ARV ignores the path)."""
 
     pose: np.ndarray
-    points: np.ndarray
     valid: np.ndarray
-    cond: Conditioning | None
+    rewards: np.ndarray
+    points: np.ndarray
+    cond: Conditioning
+    factors: ArvFactors
 
 
 class PathProblem:
     """The informative-path-planning problem of one decision, for :func:`search`.
 
     Objectives, in order: [hotspot] if a field is given, then ARV (the paper's [f_hotspot, f_ARV]).
+    All K primitives are evaluated together when a state is created (one kernel call, one
+    batched Cholesky), so taking an action in the search is an index look-up.
     """
 
     def __init__(
@@ -72,12 +77,18 @@ class PathProblem:
         self.condition_on_path = condition_on_path
         self.n_actions = library.size
         self.n_objectives = 2 if field is not None else 1
-        self._counts = library.counts
+        self._weights = info.mask / library.counts[:, None]  # (K, M): mean over real points
 
-    def state_at(self, pose: np.ndarray, cond: Conditioning | None) -> RobotState:
+    def state_at(self, pose: np.ndarray, cond: Conditioning) -> RobotState:
         pts = self.library.place_points(pose)
         valid = np.all((pts >= self.lo) & (pts <= self.hi), axis=(1, 2))
-        return RobotState(pose, pts, valid, cond)
+        arv, factors = self.info.batch(cond, pts)
+        if self.field is None:
+            rewards = arv[:, None]
+        else:
+            hot = np.sum(bilinear(self.field, self.grid, pts) * self._weights, axis=1)  # Eq. (3)
+            rewards = np.column_stack([hot, arv])
+        return RobotState(pose, valid, rewards, pts, cond, factors)
 
     def root(self, pose: np.ndarray) -> RobotState:
         return self.state_at(np.asarray(pose, dtype=float), self.info.root)
@@ -86,14 +97,15 @@ class PathProblem:
         return state.valid
 
     def step(self, state: RobotState, action: int, need_next: bool) -> tuple[np.ndarray, RobotState | None]:
-        X = state.points[action, : self._counts[action]]
-        cond = state.cond if self.condition_on_path else self.info.root
-        extend = need_next and self.condition_on_path
-        value, child_cond = self.info.evaluate(cond, action, X, extend=extend)
-        r = np.array([hotspot_reward(self.field, self.grid, X), value]) if self.field is not None else np.array([value])
+        r = state.rewards[action]
         if not need_next:
             return r, None
-        return r, self.state_at(self.library.end_pose(state.pose, action), child_cond)
+        if self.condition_on_path:
+            X = state.points[action, : self.library.counts[action]]
+            cond = self.info.extend(state.cond, state.factors, action, X)
+        else:
+            cond = self.info.root
+        return r, self.state_at(self.library.end_pose(state.pose, action), cond)
 
 
 def lookahead_steps(lookahead: str | int, action_index: int) -> int:
@@ -133,8 +145,7 @@ class Planner:
         return predict(estimate, self.forecast_on_grid, t, tau, self.grid, self.predictor)
 
     def problem(self, gp: GaussianProcess, t: int, action_index: int) -> PathProblem:
-        local = [self.library.points[k, : self.library.counts[k]] for k in range(self.library.size)]
-        info = PathInformation(gp, local)
+        info = PathInformation(gp, self.library.points, self.library.counts)
         field = self.hotspot_field(gp, t, action_index)
         return PathProblem(self.library, self.bounds, info, field, self.grid, self.condition_on_path)
 
