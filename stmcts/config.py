@@ -158,7 +158,10 @@ class PredictorConfig:
 @dataclass
 class GPConfig:
     window: Optional[int] = 5  # model memory in actions; null keeps every sample
-    optimize: bool = True  # refit hyperparameters by maximum likelihood after every action
+    # Refit (σ_f², l, σ_n²) by maximum likelihood after every action (the paper's reading).
+    # Off by default: measured, it loses the hotspot for every planner (README, "Reading the
+    # paper"); the initial values below are then the model's hyperparameters.
+    optimize: bool = False
     lengthscale: float = 10.0  # initial l [m]
     signal_var: float = 1.0  # initial σ_f² (normalised units)
     noise_var: float = 0.01  # initial σ_n² (normalised units)
