@@ -250,11 +250,14 @@ def series_figure(runs: list[Run], column: str, ylabel: str, path: Path, scale: 
                 ax.fill_between(steps, lo, hi, color=color, alpha=0.2, linewidth=0)
         ax.set_xlabel("time step")
         if len(groups) > 1:
-            ax.set_title(_group_label(group))
+            ax.set_title(_group_label(group), pad=14)
         ax.grid(alpha=0.3, linewidth=0.5)
+        ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4))
     axes[0][0].set_ylabel(ylabel)
-    axes[0][-1].legend(frameon=False, loc="best")
-    fig.tight_layout()
+    # above the axes, so the legend never covers a line or a band
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=len(labels), frameon=False, bbox_to_anchor=(0.5, 1.0))
+    fig.tight_layout(rect=(0, 0, 1, 0.9))
     fig.savefig(path)
     plt.close(fig)
     return path

@@ -1,0 +1,74 @@
+"""`stmcts plot` on tiny sweeps through the real CLI, and its statistics against scipy."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.stats import bootstrap
+
+from conftest import TINY
+from stmcts.plot import bootstrap_ci, holm
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    from conftest import run_cli
+
+    root = tmp_path_factory.mktemp("sweep")
+    args = ["run", "-m", "planner=uct,pareto,mpts", "seed=0,1,2", "mission.steps=3", "mission.actions_per_step=2",
+            "planner.iterations=5", "output.snapshot_steps=[1,2]", "hydra.sweep.dir=sw"]
+    r = run_cli(args, root)
+    assert r.returncode == 0, r.stderr
+    return root / "sw"
+
+
+def test_plot_makes_every_figure_and_the_summary(sweep, cli, tmp_path):
+    r = cli(["plot", str(sweep), "--out", str(tmp_path / "figs")])
+    assert r.returncode == 0, r.stderr
+    for f in ("rmse.png", "distance.png", "snapshots.png", "summary.csv", "summary.md"):
+        assert (tmp_path / "figs" / f).stat().st_size > 0, f
+    t = pd.read_csv(tmp_path / "figs" / "summary.csv")
+    assert list(t["planner"]) == ["uct", "pareto", "mpts"] and set(t["n_seeds"]) == {3}
+    # the table's mean RMSE is the mean over seeds of each run's mean RMSE
+    mp = [pd.read_parquet(p / "metrics.parquet")["rmse"].mean() for p in sorted(sweep.glob("*_mpts_seed*"))]
+    assert t.loc[t["planner"] == "mpts", "mean_rmse"].item() == pytest.approx(np.mean(mp), rel=1e-12)
+
+
+def test_corrupt_and_incomplete_runs_are_skipped_with_a_warning(sweep, cli, tmp_path):
+    import shutil
+
+    work = tmp_path / "copy"
+    shutil.copytree(sweep, work)
+    bad = next(work.glob("*_uct_seed1"))
+    (bad / "metrics.parquet").write_bytes(b"not a parquet file")
+    inc = next(work.glob("*_pareto_seed2"))
+    man = json.loads((inc / "manifest.json").read_text())
+    man["status"] = "interrupted"
+    (inc / "manifest.json").write_text(json.dumps(man))
+    r = cli(["plot", str(work), "--out", str(tmp_path / "figs")])
+    assert r.returncode == 0, r.stderr
+    assert f"skipped {bad}/metrics.parquet: unreadable" in r.stderr
+    assert f"skipped {inc}: status 'interrupted'" in r.stderr
+    t = pd.read_csv(tmp_path / "figs" / "summary.csv").set_index("planner")
+    assert t.loc["uct", "n_seeds"] == 2 and t.loc["pareto", "n_seeds"] == 2 and t.loc["mpts", "n_seeds"] == 3
+
+
+def test_no_runs_is_a_clear_error(cli, tmp_path):
+    r = cli(["plot", str(tmp_path)])
+    assert r.returncode == 2 and "no readable completed runs" in r.stderr and "Traceback" not in r.stderr
+    r = cli(["plot", str(tmp_path / "nope")])
+    assert r.returncode == 2 and "no such file or folder" in r.stderr
+
+
+def test_bootstrap_ci_agrees_with_scipy():
+    x = np.random.default_rng(0).gamma(2.0, 1.0, 40)
+    lo, hi = bootstrap_ci(x, n_boot=20000)
+    ref = bootstrap((x,), np.mean, n_resamples=20000, method="percentile", random_state=1).confidence_interval
+    assert lo == pytest.approx(ref.low, rel=0.02) and hi == pytest.approx(ref.high, rel=0.02)
+
+
+def test_holm_matches_its_definition():
+    p = [0.01, 0.04, 0.03, 0.005]
+    # sorted: 0.005*4=0.02, 0.01*3=0.03, 0.03*2=0.06, 0.04*1=0.04 -> running max 0.06
+    np.testing.assert_allclose(holm(p), [0.03, 0.06, 0.06, 0.02])
