@@ -36,16 +36,16 @@ _HYDRA_FLAGS_WITH_VALUE = {"--cfg", "-c", "--package", "-p", "--config-name", "-
                            "--info", "-i", "--experimental-rerun", "--config-path", "-cp", "-sc", "--shell-completion"}
 
 
-def _overrides(args: list[str]) -> tuple[list[str], bool, bool]:
-    """Split Hydra's command line into (overrides, multirun, will_run_a_job)."""
-    overrides, multirun, runs = [], False, True
+def _overrides(args: list[str]) -> tuple[list[str], bool]:
+    """Split Hydra's command line into (overrides, will_run_a_job)."""
+    overrides, runs = [], True
     skip = False
-    for i, a in enumerate(args):
+    for a in args:
         if skip:
             skip = False
             continue
         if a in ("-m", "--multirun"):
-            multirun = True
+            continue
         elif a in ("-h", "--help", "--hydra-help", "--version", "--resolve"):
             runs = runs and a == "--resolve"
         elif a.split("=")[0] in _HYDRA_FLAGS_WITH_VALUE:
@@ -53,7 +53,7 @@ def _overrides(args: list[str]) -> tuple[list[str], bool, bool]:
             skip = "=" not in a
         elif not a.startswith("-"):
             overrides.append(a)
-    return overrides, multirun, runs
+    return overrides, runs
 
 
 def _sweep_cases(overrides: list[str]) -> list[list[str]]:
@@ -77,8 +77,8 @@ def _sweep_cases(overrides: list[str]) -> list[list[str]]:
     return cases
 
 
-def validate_overrides(overrides: list[str], multirun: bool = False) -> None:
-    """Compose and check the config (every swept value, in a multirun) before Hydra creates any
+def validate_overrides(overrides: list[str]) -> None:
+    """Compose and check the config (every swept value once) before Hydra creates any
     folder; raise SystemExit(2) with a one-line message on the first problem."""
     from hydra import compose, initialize_config_module
     from hydra.core.global_hydra import GlobalHydra
@@ -89,7 +89,9 @@ def validate_overrides(overrides: list[str], multirun: bool = False) -> None:
 
     register_configs()
     try:
-        cases = _sweep_cases(overrides) if multirun else [overrides]
+        # Sweep syntax may come without -m when a config sets hydra.mode=MULTIRUN
+        # (+experiment=paper); Hydra itself rejects it otherwise.
+        cases = _sweep_cases(overrides)
     except HydraException as e:
         _error(_first_line(e))
     GlobalHydra.instance().clear()
@@ -166,9 +168,9 @@ def _hydra_main(argv: list[str]) -> None:
 
 
 def run(argv: list[str]) -> None:
-    overrides, multirun, runs = _overrides(argv)
+    overrides, runs = _overrides(argv)
     if runs:
-        validate_overrides(overrides, multirun)
+        validate_overrides(overrides)
     _hydra_main(argv)
 
 

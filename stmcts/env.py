@@ -179,6 +179,7 @@ class ForecastCurrent:
         self.grid = grid
         self._seed_seq = seed_seq
         self._cache: dict[int, np.ndarray] = {}
+        self._points = grid.points()
 
     def noise(self, t: int) -> np.ndarray:
         """(ny, nx, 2) noise field of time t."""
@@ -190,8 +191,7 @@ class ForecastCurrent:
 
     def on_grid(self, t: int) -> np.ndarray:
         """(ny, nx, 2) forecast velocity at every grid cell."""
-        pts = self.grid.points()
-        return self.truth(t, pts).reshape(*self.grid.shape, 2) + self.noise(t)
+        return self.truth(t, self._points).reshape(*self.grid.shape, 2) + self.noise(t)
 
     def __call__(self, t: int, xy: np.ndarray) -> np.ndarray:
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)

@@ -122,7 +122,9 @@ def run_mission(
         iterations = 0
         for s in range(cfg.mission.actions_per_step):
             tic = time.perf_counter()
-            result = planner.plan(gp, pose, t, s, planner_rng)
+            decision = planner.plan(gp, pose, t, s, planner_rng)
+            result = decision.result
+            peak = decision.field_peak or (np.nan, np.nan)
             plan_seconds += time.perf_counter() - tic
             iterations += result.iterations
             if result.action < 0:
@@ -145,7 +147,7 @@ def run_mission(
                     step=t, action=s, primitive=int(result.action), x=pose[0], y=pose[1], heading=pose[2],
                     reward_hotspot=float(reward[0]), reward_arv=float(reward[1]), front_size=result.front_size,
                     iterations=result.iterations, tree_nodes=result.nodes, tree_depth=result.max_depth,
-                    n_samples=int(X.shape[0]),
+                    n_samples=int(X.shape[0]), field_peak_x=float(peak[0]), field_peak_y=float(peak[1]),
                 )
             )
             log.samples.extend(dict(step=t, action=s, x=float(a), y=float(b), value=float(v)) for (a, b), v in zip(X, y))

@@ -129,12 +129,15 @@ class Planner:
     condition_on_path: bool = True
     forecast_on_grid: Callable[[int], np.ndarray] | None = None  # t -> (ny, nx, 2) forecast v̂
 
+    def __post_init__(self) -> None:
+        self._grid_points = self.grid.points()
+
     def hotspot_field(self, gp: GaussianProcess, t: int, action_index: int) -> np.ndarray | None:
         """The field the hotspot reward averages: none (UCT), the estimate (Pareto MCTS), or the
         estimate predicted τ steps ahead with the forecast current (MPTS)."""
         if self.kind is PlannerKind.uct:
             return None
-        estimate = gp.predict(self.grid.points())[0].reshape(self.grid.shape)
+        estimate = gp.predict(self._grid_points)[0].reshape(self.grid.shape)
         if self.kind is PlannerKind.pareto:
             return estimate
         tau = lookahead_steps(self.lookahead, action_index)
@@ -149,9 +152,22 @@ class Planner:
         field = self.hotspot_field(gp, t, action_index)
         return PathProblem(self.library, self.bounds, info, field, self.grid, self.condition_on_path)
 
-    def plan(self, gp: GaussianProcess, pose: np.ndarray, t: int, action_index: int, rng: np.random.Generator) -> SearchResult:
+    def plan(self, gp: GaussianProcess, pose: np.ndarray, t: int, action_index: int, rng: np.random.Generator) -> "Decision":
         problem = self.problem(gp, t, action_index)
-        return search(problem, problem.root(pose), self.params, rng)
+        result = search(problem, problem.root(pose), self.params, rng)
+        peak = None
+        if problem.field is not None:  # where the (predicted) hotspot reward is highest, for plots
+            peak = tuple(self._grid_points[int(np.argmax(problem.field))])
+        return Decision(result, peak)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A planned action: the search's result and the peak (x, y) [m] of the field the hotspot
+    reward averaged (the estimate for Pareto MCTS, its forecast for MPTS; None for UCT)."""
+
+    result: SearchResult
+    field_peak: tuple[float, float] | None
 
 
 DEFAULTS: dict[PlannerKind, tuple[Selection, FinalRule]] = {
