@@ -72,3 +72,24 @@ def test_holm_matches_its_definition():
     p = [0.01, 0.04, 0.03, 0.005]
     # sorted: 0.005*4=0.02, 0.01*3=0.03, 0.03*2=0.06, 0.04*1=0.04 -> running max 0.06
     np.testing.assert_allclose(holm(p), [0.03, 0.06, 0.06, 0.02])
+
+
+def test_animation_rebuilds_the_logged_estimates(sweep, cli, tmp_path):
+    """The GIF's estimates come from samples + logged hyperparameters; at the snapshot steps they
+    must equal the estimates the mission itself saved."""
+    from stmcts.env import Grid
+    from stmcts.plot import _run_config, estimate_at_steps
+
+    run = next(sweep.glob("*_mpts_seed1"))
+    cfg = _run_config(run)
+    snaps = pd.read_parquet(run / "snapshots.parquet")
+    est = dict(estimate_at_steps(run, cfg, Grid().points()))
+    for step in (1, 2):
+        saved = snaps[snaps["step"] == step]["estimate"].to_numpy()
+        np.testing.assert_allclose(est[step], saved, rtol=1e-9, atol=1e-15)
+    r = cli(["plot", str(run), "--out", str(tmp_path / "a"), "--animate", str(run)])
+    assert r.returncode == 0, r.stderr
+    from PIL import Image
+
+    with Image.open(tmp_path / "a" / f"{run.name}.gif") as im:
+        assert im.n_frames == 3
