@@ -227,6 +227,11 @@ class GaussianProcess:
         self.theta = res.x if ok else theta0
 
     # ---------------------------------------------------------------------------------------
+    def predict_mean(self, Xs: np.ndarray) -> np.ndarray:
+        """Posterior mean of f at Xs (m, 2), in the units of y (Eq. 1), without the variance."""
+        Xs = np.asarray(Xs, dtype=float).reshape(-1, 2)
+        return self.kernel(Xs, self.X_) @ self.alpha_ * self.y_scale_ + self.y_mean_
+
     def predict(self, Xs: np.ndarray, full_cov: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Posterior of latent f at Xs (m, 2): mean (m,) and variance (m,) or covariance (m, m).
 

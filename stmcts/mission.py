@@ -151,7 +151,7 @@ def run_mission(
                 )
             )
             log.samples.extend(dict(step=t, action=s, x=float(a), y=float(b), value=float(v)) for (a, b), v in zip(X, y))
-        estimate = gp.predict(grid_pts)[0]
+        estimate = gp.predict_mean(grid_pts)
         truth = hotspot(grid_pts, mean)
         log.metrics.append(
             dict(

@@ -382,7 +382,7 @@ def estimate_at_steps(folder: Path, cfg: dict, points: np.ndarray):
         gp = GaussianProcess(row["lengthscale"], row["signal_var"], row["noise_var"], cfg["gp"]["normalize_y"],
                              center_y=cfg["gp"]["center_y"])
         gp.fit(sel[["x", "y"]].to_numpy(), sel["value"].to_numpy())
-        yield t, gp.predict(points)[0]
+        yield t, gp.predict_mean(points)
 
 
 def animate(folder: Path, path: Path, spacing: float = 2.0, fps: int = 6) -> Path:

@@ -38,6 +38,7 @@ def test_predictions_match_sklearn(normalize):
     mu, cov = gp.predict(Xs, full_cov=True)
     _, var = gp.predict(Xs)
     np.testing.assert_allclose(mu, mu_sk, rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(gp.predict_mean(Xs), mu_sk, rtol=1e-8, atol=1e-12)
     np.testing.assert_allclose(cov, cov_sk, rtol=1e-7, atol=1e-11)
     np.testing.assert_allclose(var, np.diag(cov_sk), rtol=1e-7, atol=1e-11)
     assert gp.log_marginal_likelihood() == pytest.approx(sk.log_marginal_likelihood_value_, rel=1e-8)

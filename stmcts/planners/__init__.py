@@ -137,7 +137,7 @@ class Planner:
         estimate predicted τ steps ahead with the forecast current (MPTS)."""
         if self.kind is PlannerKind.uct:
             return None
-        estimate = gp.predict(self._grid_points)[0].reshape(self.grid.shape)
+        estimate = gp.predict_mean(self._grid_points).reshape(self.grid.shape)
         if self.kind is PlannerKind.pareto:
             return estimate
         tau = lookahead_steps(self.lookahead, action_index)

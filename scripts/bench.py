@@ -1,0 +1,224 @@
+"""Benchmarks: tree-search speed, mission wall time and memory, GP fit against scikit-learn,
+scaling, start-up. Prints a table and writes it as CSV and JSON.
+
+    .venv/bin/python scripts/bench.py [--quick] [--out DIR]
+
+Every ratio compares two things measured in this same run (the machine is noisy). scikit-learn
+is needed only for the GP section (``pip install -e '.[test]'``); without it that section is
+skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from stmcts.config import Config, PlannerConfig, PrimitivesConfig  # noqa: E402
+from stmcts.env import ForecastCurrent, Grid, Hotspot, RotatingUniformCurrent, Sensor, spawn_streams  # noqa: E402
+from stmcts.gp import GaussianProcess  # noqa: E402
+from stmcts.mission import make_gp, make_library, make_planner  # noqa: E402
+from stmcts.planners import FinalRule, PlannerKind  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+ROWS: list[dict] = []
+
+
+def row(section: str, name: str, value: float, unit: str, note: str = "") -> None:
+    ROWS.append(dict(section=section, name=name, value=value, unit=unit, note=note))
+    print(f"{section:10s} {name:44s} {value:12.4g} {unit:8s} {note}", flush=True)
+
+
+def planner_cfg(kind: str, **kw) -> Config:
+    final = FinalRule.best_mean if kind == "uct" else FinalRule.pareto_front
+    cfg = Config(planner=PlannerConfig(kind=PlannerKind(kind), final=final, **kw))
+    return cfg
+
+
+def mid_mission_state(cfg: Config, seed: int = 0):
+    """A GP fitted to one time step (5 actions) of samples taken on the way into the hotspot."""
+    grid = Grid()
+    lib = make_library(cfg)
+    rng = np.random.default_rng(seed)
+    pose = np.array([-12.0, -46.0, -0.3])
+    mean = np.array(cfg.env.hotspot.mean0)
+    X = []
+    for _ in range(cfg.mission.actions_per_step):
+        k = int(rng.choice(np.flatnonzero(lib.valid(pose, -75, 75))))
+        X.append(lib.place_points(pose, k))
+        pose = lib.end_pose(pose, k)
+    X = np.vstack(X)
+    y = Sensor(cfg.sensor.noise_std).observe(Hotspot(cfg.env.hotspot.variance)(X, mean), rng)
+    gp = make_gp(cfg).fit(X, y, optimize=cfg.gp.optimize)
+    fc = ForecastCurrent(RotatingUniformCurrent(), cfg.forecast.noise_std, grid, spawn_streams(seed)[0])
+    return make_planner(cfg, lib, grid, fc), gp, pose
+
+
+def iterations_per_second(cfg: Config, repeats: int) -> float:
+    planner, gp, pose = mid_mission_state(cfg)
+    rng = np.random.default_rng(1)
+    planner.plan(gp, pose, 0, 2, rng)  # warm-up
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        d = planner.plan(gp, pose, 0, 2, rng)
+        times.append(time.perf_counter() - t)
+    return d.result.iterations / statistics.median(times)
+
+
+def bench_search(quick: bool) -> None:
+    reps = 3 if quick else 9
+    for kind in ("uct", "pareto", "mpts"):
+        row("search", f"{kind} iterations/s (200 it, 11 prims, rollout 2)", iterations_per_second(planner_cfg(kind), reps), "it/s",
+            "median of decisions incl. reward set-up")
+
+
+def mission_subprocess(overrides: list[str], tmp: Path) -> tuple[float, float]:
+    """Wall time (from the manifest) and peak RSS [MB] of one `stmcts run` in its own process."""
+    code = (
+        "import resource, sys; from stmcts.cli import main; "
+        "sys.argv=['stmcts', 'run', *sys.argv[1:]]\n"
+        "try:\n    main(sys.argv[1:])\nexcept SystemExit:\n    pass\n"
+        "print('RSS', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+    )
+    out = tmp / f"run{len(list(tmp.iterdir()))}"
+    r = subprocess.run([sys.executable, "-c", code, *overrides, f"hydra.run.dir={out}", "output.progress=false"],
+                       capture_output=True, text=True, cwd=tmp)
+    if r.returncode != 0:
+        raise RuntimeError(r.stderr)
+    rss = float(r.stdout.strip().split("RSS")[-1]) / 1024.0
+    wall = json.loads((out / "manifest.json").read_text())["wall_seconds"]
+    return wall, rss
+
+
+def bench_missions(quick: bool, tmp: Path) -> None:
+    steps = ["mission.steps=10"] if quick else []
+    for kind in ("uct", "pareto", "mpts"):
+        wall, rss = mission_subprocess([f"planner={kind}", "seed=0", *steps], tmp)
+        row("mission", f"{kind} mission wall time{' (10 steps)' if quick else ''}", wall, "s")
+        row("mission", f"{kind} peak RSS", rss, "MB")
+    wall, rss = mission_subprocess(["planner=mpts", "seed=0", "gp.window=null", *steps], tmp)
+    row("scaling", "mpts mission, gp.window=null", wall, "s", "every sample kept")
+
+
+def bench_gp(quick: bool) -> None:
+    try:
+        from sklearn.gaussian_process import GaussianProcessRegressor
+        from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+    except ImportError:
+        print("gp: scikit-learn not installed; skipped", flush=True)
+        return
+    import warnings
+
+    sizes = (25, 100, 500) if quick else (25, 100, 500, 1500)
+    for n in sizes:
+        rng = np.random.default_rng(n)
+        X = rng.uniform(-75, 75, (n, 2))
+        y = Hotspot()(X, np.array([0.0, -50.0])) + 1e-5 * rng.standard_normal(n)
+        y = y / np.sqrt(np.mean(y**2))  # both fit the same (scaled) targets
+        reps = 1 if n >= 1000 else 3
+
+        def ours():
+            return GaussianProcess(10.0, 1.0, 0.01, normalize_y=False).fit(X, y, optimize=True)
+
+        def theirs():
+            k = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(10.0, (0.5, 150.0)) + WhiteKernel(0.01, (1e-6, 10.0))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                return GaussianProcessRegressor(k, alpha=0.0, n_restarts_optimizer=0, random_state=0).fit(X, y)
+
+        t_ours, g = _best_time(ours, reps)
+        t_sk, sk = _best_time(theirs, reps)
+        lml_ours, lml_sk = g.log_marginal_likelihood(), sk.log_marginal_likelihood_value_
+        row("gp", f"fit n={n}: sklearn time / stmcts time", t_sk / t_ours, "x", f"stmcts {t_ours*1e3:.1f} ms, sklearn {t_sk*1e3:.1f} ms")
+        row("gp", f"fit n={n}: LML stmcts − LML sklearn", lml_ours - lml_sk, "nats", f"{lml_ours:.2f} vs {lml_sk:.2f}")
+        Xs = rng.uniform(-75, 75, (2000, 2))
+        tp, _ = _best_time(lambda: g.predict(Xs), 3)
+        tps, _ = _best_time(lambda: sk.predict(Xs, return_std=True), 3)
+        row("gp", f"predict 2000 pts, n={n}: sklearn / stmcts", tps / tp, "x", f"stmcts {tp*1e3:.2f} ms")
+
+
+def _best_time(fn, reps: int):
+    best, out = np.inf, None
+    for _ in range(reps):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return best, out
+
+
+def bench_scaling(quick: bool) -> None:
+    its = (50, 200, 800) if quick else (50, 200, 800, 3200)
+    base = None
+    for it in its:
+        ips = iterations_per_second(planner_cfg("mpts", iterations=it), 3)
+        base = base or ips
+        row("scaling", f"mpts iterations={it}", ips, "it/s", f"{ips / base:.2f} x the 50-iteration rate")
+    for count in (5, 11, 21):
+        cfg = planner_cfg("mpts")
+        cfg = Config(planner=cfg.planner, primitives=PrimitivesConfig(count=count, divisions=max(16, count + 3)))
+        row("scaling", f"mpts primitives={count}", iterations_per_second(cfg, 3), "it/s")
+
+
+def bench_startup() -> None:
+    exe = ROOT / ".venv" / "bin" / "stmcts"
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "stmcts.cli"]
+    for args, name in ((["--help"], "stmcts --help"), (["run", "--cfg", "job"], "stmcts run --cfg job")):
+        times = []
+        for _ in range(5):
+            t = time.perf_counter()
+            subprocess.run([*cmd, *args], capture_output=True, check=True)
+            times.append(time.perf_counter() - t)
+        row("startup", name, statistics.median(times), "s", "median of 5")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repeats and a 10-step mission (smoke test)")
+    ap.add_argument("--out", type=Path, default=ROOT / "outputs" / "bench")
+    ap.add_argument("--only", nargs="*", default=None, choices=("search", "mission", "gp", "scaling", "startup"))
+    args = ap.parse_args()
+    import tempfile
+
+    sections = args.only or ["search", "mission", "gp", "scaling", "startup"]
+    print(f"{'section':10s} {'benchmark':44s} {'value':>12s} {'unit':8s} note")
+    with tempfile.TemporaryDirectory() as tmp:
+        if "search" in sections:
+            bench_search(args.quick)
+        if "mission" in sections:
+            bench_missions(args.quick, Path(tmp))
+        if "gp" in sections:
+            bench_gp(args.quick)
+        if "scaling" in sections:
+            bench_scaling(args.quick)
+        if "startup" in sections:
+            bench_startup()
+    args.out.mkdir(parents=True, exist_ok=True)
+    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d_%H-%M-%S")
+    meta = dict(date=stamp, machine=platform.machine(), cpus=os.cpu_count(), python=platform.python_version(),
+                quick=args.quick, maxrss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    (args.out / f"bench_{stamp}.json").write_text(json.dumps(dict(meta=meta, rows=ROWS), indent=2))
+    import csv
+
+    with open(args.out / f"bench_{stamp}.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["section", "name", "value", "unit", "note"])
+        w.writeheader()
+        w.writerows(ROWS)
+    print(f"wrote {args.out}/bench_{stamp}.csv and .json")
+
+
+if __name__ == "__main__":
+    main()
