@@ -117,3 +117,33 @@ def test_median_shift_moves_only_cells_above_the_median():
     v = np.broadcast_to(np.array([2.0, 0.0]), (*g.shape, 2))
     out = median_shift(f, v, g)
     assert out[10, 12] == 1.0 and out[10, 10] == 0.0 and out.sum() == 1.0
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(0, 15),
+    dup=st.booleans(),
+    scale=st.sampled_from([0.0, 1e-20, 1e-9, 1e-5, 3e-3]),
+    ell=st.floats(0.5, 150.0),
+    sf2=st.floats(1e-3, 1e3),
+    sn2=st.floats(1e-6, 10.0),
+    depth=st.integers(1, 4),
+)
+def test_tree_arv_is_finite_and_nonnegative_on_degenerate_models(n, dup, scale, ell, sf2, sn2, depth):
+    rng = np.random.default_rng(n)
+    X = rng.uniform(-5, 5, (n, 2))
+    if dup and n > 1:
+        X[:] = X[0]
+    gp = GaussianProcess(ell, sf2, sn2).fit(X, scale * rng.standard_normal(n))
+    lib = PrimitiveLibrary.build()
+    info = PathInformation(gp, lib.points, lib.counts)
+    cond, pose = info.root, np.array([0.0, 0.0, 0.0])
+    for _ in range(depth):  # revisiting the same primitive: information must not be counted twice
+        values, factors = info.batch(cond, lib.place_points(pose))
+        assert np.all(np.isfinite(values)) and np.all(values >= 0)
+        cond = info.extend(cond, factors, 5, lib.place_points(pose, 5))
+        assert np.all(np.isfinite(cond.Linv))
+    assert np.isfinite(arv(gp, lib.place_points(pose, 5), conditioned_on=cond.P))
