@@ -349,6 +349,7 @@ def sensitivity_figure(table, path: Path) -> Path | None:
         ax.set_xlabel(key)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3, linewidth=0.5)
+        ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4))
     axes[1].legend(frameon=False)
     fig.tight_layout()
     fig.savefig(path)

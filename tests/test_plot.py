@@ -93,3 +93,14 @@ def test_animation_rebuilds_the_logged_estimates(sweep, cli, tmp_path):
 
     with Image.open(tmp_path / "a" / f"{run.name}.gif") as im:
         assert im.n_frames == 3
+
+
+def test_a_swept_numeric_key_groups_runs_and_draws_the_sensitivity_figure(cli, tmp_path):
+    r = cli(["run", "-m", "planner=pareto,mpts", "seed=0,1", "forecast.noise_std=0.0,2.0", *TINY, "hydra.sweep.dir=sw"])
+    assert r.returncode == 0, r.stderr
+    r = cli(["plot", str(tmp_path / "sw"), "--out", str(tmp_path / "figs")])
+    assert r.returncode == 0, r.stderr
+    t = pd.read_csv(tmp_path / "figs" / "summary.csv")
+    assert sorted(t["group"].unique()) == ["forecast.noise_std=0.0", "forecast.noise_std=2.0"]
+    assert len(t) == 4 and set(t["n_seeds"]) == {2}
+    assert (tmp_path / "figs" / "sensitivity.png").stat().st_size > 0
