@@ -112,23 +112,6 @@ def _first_line(e: BaseException) -> str:
     return lines[0] if lines else type(e).__name__
 
 
-def _allowed_keys(dotted: str) -> str:
-    """The keys allowed next to `dotted` in the schema, e.g. planner.* for planner.iterationz."""
-    import dataclasses
-
-    from stmcts.config import Config
-
-    node = Config
-    parts = dotted.split(".")
-    for p in parts[:-1]:
-        f = {f.name: f for f in dataclasses.fields(node)}.get(p)
-        if f is None or not dataclasses.is_dataclass(f.default_factory() if callable(f.default_factory) else None):
-            return ""
-        node = type(f.default_factory())
-    prefix = ".".join(parts[:-1])
-    return ", ".join(f"{prefix + '.' if prefix else ''}{f.name}" for f in dataclasses.fields(node))
-
-
 def _describe(e: BaseException) -> str:
     """One line for a composition or validation error: the key, the value, what is allowed."""
     import re
@@ -142,8 +125,9 @@ def _describe(e: BaseException) -> str:
             return f"{m.group(1)}={m.group(2)} is not an option; allowed: {', '.join(e.options)}"
     m = re.search(r"Could not override '([^']+)'", text)
     if m:
-        allowed = _allowed_keys(m.group(1))
-        return f"unknown key '{m.group(1)}'" + (f"; allowed: {allowed}" if allowed else "")
+        from stmcts.config import unknown_key_message
+
+        return unknown_key_message(m.group(1))
     m = re.search(r"Error merging override (\S+)", text)
     if m and e.__cause__ is not None:
         return f"{m.group(1)}: {_first_line(e.__cause__)}"

@@ -227,6 +227,9 @@ def to_config(cfg: Any) -> Config:
     from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
+    unknown = _unknown_keys(cfg, Config)
+    if unknown:  # Hydra lets `+key=value` add keys even to a structured config
+        raise ConfigError(unknown_key_message(unknown[0]))
     try:
         obj = OmegaConf.to_object(cfg)
     except OmegaConfBaseException as e:  # type errors, missing values
@@ -234,6 +237,39 @@ def to_config(cfg: Any) -> Config:
     if not isinstance(obj, Config):
         raise ConfigError("the composed config is not an stmcts Config")
     return obj
+
+
+def unknown_key_message(dotted: str) -> str:
+    """'unknown key X; allowed: ...' listing the schema's keys beside X."""
+    import dataclasses
+
+    node: type = Config
+    parts = dotted.split(".")
+    for p in parts[:-1]:
+        f = {f.name: f for f in dataclasses.fields(node)}.get(p)
+        sub = f.default_factory() if f is not None and callable(f.default_factory) else None
+        if not dataclasses.is_dataclass(sub):
+            return f"unknown key '{dotted}'"
+        node = type(sub)
+    prefix = ".".join(parts[:-1])
+    allowed = ", ".join(f"{prefix + '.' if prefix else ''}{f.name}" for f in dataclasses.fields(node))
+    return f"unknown key '{dotted}'; allowed: {allowed}"
+
+
+def _unknown_keys(node: Any, schema: type, prefix: str = "") -> list[str]:
+    """Dotted keys of a composed config that the dataclass schema does not define."""
+    import dataclasses
+
+    fields = {f.name: f for f in dataclasses.fields(schema)}
+    out = []
+    for key in node.keys():
+        name = f"{prefix}{key}"
+        f = fields.get(key)
+        if f is None:
+            out.append(name)
+        elif callable(f.default_factory) and dataclasses.is_dataclass(sub := f.default_factory()):
+            out.extend(_unknown_keys(node[key], type(sub), name + "."))
+    return out
 
 
 def _omegaconf_message(e: Exception) -> str:

@@ -41,7 +41,11 @@ def test_run_writes_the_run_folder(cli, tmp_path):
         ("primitives.turning_radius=0", "primitives.turning_radius=0"),
         ("robot.start=[100,0]", "robot.start"),
         ("forecast.noise_std=inf", "forecast.noise_std=inf"),
-        ("planner.iterationz=3", "unknown key 'planner.iterationz'"),
+        ("planner.iterationz=3", "unknown key 'planner.iterationz'; allowed: planner.kind, planner.iterations"),
+        ("+planner.bar=1", "unknown key 'planner.bar'; allowed: planner.kind"),
+        ("+foo=1", "unknown key 'foo'; allowed: seed, env"),
+        ("gp.window=0", "gp.window=0"),
+        ("predictor.kind=bad", "predictor.kind=bad"),
     ],
 )
 def test_bad_input_one_line_exit_2_nothing_written(cli, tmp_path, override, needle):
