@@ -90,5 +90,9 @@ class PrimitiveLibrary:
 
     def valid(self, pose: np.ndarray, lo: float, hi: float) -> np.ndarray:
         """(K,) bool: primitives whose every sample point stays inside [lo, hi]²."""
-        pts = self.place_points(pose)
-        return np.all((pts >= lo) & (pts <= hi), axis=(1, 2))
+        return inside(self.place_points(pose), lo, hi)
+
+
+def inside(points: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """(K,) bool: placed primitives (K, M, 2) whose every point lies in [lo, hi]²."""
+    return np.all((points >= lo) & (points <= hi), axis=(1, 2))

@@ -23,7 +23,7 @@ from stmcts.env import Grid, bilinear
 from stmcts.gp import GaussianProcess
 from stmcts.planners.search import FinalRule, Problem, SearchParams, SearchResult, Selection, search
 from stmcts.predictor import PredictorKind, predict
-from stmcts.primitives import PrimitiveLibrary
+from stmcts.primitives import PrimitiveLibrary, inside
 from stmcts.rewards import ArvFactors, Conditioning, PathInformation
 
 __all__ = [
@@ -42,7 +42,7 @@ class PlannerKind(StrEnum):
 class RobotState:
     """A search state: pose (3,), validity (K,) and reward vectors (K, D) of every primitive
     from here, and what a child needs: the placed points (K, M, 2), the ARV conditioning of
-    this node and the batch factors (None when ARV ignores the path)."""
+    this node and the batch factors that extend it."""
 
     pose: np.ndarray
     valid: np.ndarray
@@ -57,7 +57,7 @@ class PathProblem:
 
     Objectives, in order: [hotspot] if a field is given, then ARV (the paper's [f_hotspot, f_ARV]).
     All K primitives are evaluated together when a state is created (one kernel call, one
-    batched Cholesky), so taking an action in the search is an index look-up.
+    batched solve), so taking an action in the search is an index look-up.
     """
 
     def __init__(
@@ -81,7 +81,7 @@ class PathProblem:
 
     def state_at(self, pose: np.ndarray, cond: Conditioning) -> RobotState:
         pts = self.library.place_points(pose)
-        valid = np.all((pts >= self.lo) & (pts <= self.hi), axis=(1, 2))
+        valid = inside(pts, self.lo, self.hi)
         arv, factors = self.info.batch(cond, pts)
         if self.field is None:
             rewards = arv[:, None]
