@@ -235,7 +235,10 @@ def series_figure(runs: list[Run], column: str, ylabel: str, path: Path, scale: 
     """Mean over seeds per step, one line per planner, with a 95% bootstrap band."""
     plt = _style()
     groups = sorted({r.group for r in runs})
-    fig, axes = plt.subplots(1, len(groups), figsize=(3.4 * len(groups), 2.4), squeeze=False, sharey=True)
+    counts = {(r.group, r.planner) for r in runs}
+    n_of = {key: sum(1 for r in runs if (r.group, r.planner) == key) for key in counts}
+    same_n = len(set(n_of.values())) == 1
+    fig, axes = plt.subplots(1, len(groups), figsize=(3.4 * len(groups), 2.5), squeeze=False, sharey=True)
     for ax, group in zip(axes[0], groups):
         gruns = [r for r in runs if r.group == group]
         for planner in _planners(r.planner for r in gruns):
@@ -245,7 +248,8 @@ def series_figure(runs: list[Run], column: str, ylabel: str, path: Path, scale: 
             steps = series[0]["step"].to_numpy()[:T]
             lo, hi = bootstrap_ci(Y)
             color = COLORS.get(planner)
-            ax.plot(steps, Y.mean(axis=0), color=color, label=f"{LABELS.get(planner, planner)} (n={len(series)})")
+            name = LABELS.get(planner, planner)
+            ax.plot(steps, Y.mean(axis=0), color=color, label=name if same_n else f"{name} (n={len(series)})")
             if len(series) > 1:
                 ax.fill_between(steps, lo, hi, color=color, alpha=0.2, linewidth=0)
         ax.set_xlabel("time step")
@@ -256,8 +260,10 @@ def series_figure(runs: list[Run], column: str, ylabel: str, path: Path, scale: 
     axes[0][0].set_ylabel(ylabel)
     # above the axes, so the legend never covers a line or a band
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", ncol=len(labels), frameon=False, bbox_to_anchor=(0.5, 1.0))
-    fig.tight_layout(rect=(0, 0, 1, 0.9))
+    title = f"mean of {next(iter(n_of.values()))} seeds each, 95% bootstrap band" if same_n else "mean, 95% bootstrap band"
+    fig.legend(handles, labels, loc="upper center", ncol=len(labels), frameon=False, bbox_to_anchor=(0.5, 1.0),
+               title=title, title_fontsize=6.5, handlelength=1.5, columnspacing=1.2)
+    fig.tight_layout(rect=(0, 0, 1, 0.84))
     fig.savefig(path)
     plt.close(fig)
     return path
