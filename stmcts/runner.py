@@ -21,12 +21,37 @@ from stmcts.config import Config, ConfigError, to_config
 log = logging.getLogger("stmcts")
 
 
-class _Terminated(Exception):
-    """SIGTERM, turned into an exception so the run folder is finalised like on Ctrl-C."""
+class _Interrupted(Exception):
+    """SIGINT or SIGTERM, raised between writes so the run folder is finalised consistently."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
 
 
-def _on_sigterm(signum, frame):
-    raise _Terminated()
+class _Signals:
+    """SIGINT/SIGTERM handlers that hold a signal back while the tables are being written, so
+    the files on disk and the manifest's steps_completed always describe the same steps."""
+
+    def __init__(self) -> None:
+        self.pending: int | None = None
+        self.critical = False
+
+    def handler(self, signum, frame) -> None:
+        if self.critical:
+            self.pending = signum
+        else:
+            raise _Interrupted(signum)
+
+    def __enter__(self) -> "_Signals":
+        self.critical = True
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.critical = False
+        if self.pending is not None and exc[0] is None:
+            signum, self.pending = self.pending, None
+            raise _Interrupted(signum)
 
 
 def summary(cfg: Config, metrics, wall: float, folder: Path) -> str:
@@ -57,32 +82,35 @@ def run_to_folder(cfg: Config, folder: Path, progress: bool = False, overrides: 
         io.write_json(manifest, folder / io.MANIFEST)
 
     state = {"steps": 0}
+    signals = _Signals()
 
     def on_step(mlog) -> None:
-        io.write_tables(mlog, folder, names=("metrics", "trajectory", "samples"))
-        if mlog.metrics[-1]["step"] in mlog.snapshots:
-            io.write_tables(mlog, folder, names=("snapshots",))
-        state["steps"] = len(mlog.metrics)
-        manifest["steps_completed"] = state["steps"]
+        with signals:
+            io.write_tables(mlog, folder, names=("metrics", "trajectory", "samples"))
+            if mlog.metrics[-1]["step"] in mlog.snapshots:
+                io.write_tables(mlog, folder, names=("snapshots",))
+            state["steps"] = len(mlog.metrics)
+            manifest["steps_completed"] = state["steps"]
 
-    previous = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
+    previous = {}
+    if _main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, signals.handler)
     try:
         mlog = run_mission(cfg, on_step=on_step, progress=progress)
-        io.write_tables(mlog, folder)
-    except KeyboardInterrupt:
+        with signals:
+            io.write_tables(mlog, folder)
+    except (_Interrupted, KeyboardInterrupt) as e:
+        signum = e.signum if isinstance(e, _Interrupted) else signal.SIGINT
         finish(io.Status.interrupted, state["steps"])
-        log.warning("interrupted after %d completed steps; %s keeps them", state["steps"], folder)
-        raise SystemExit(130)
-    except _Terminated:
-        finish(io.Status.interrupted, state["steps"])
-        log.warning("terminated after %d completed steps; %s keeps them", state["steps"], folder)
-        raise SystemExit(143)
+        log.warning("%s after %d completed steps; %s keeps them", signal.Signals(signum).name, state["steps"], folder)
+        raise SystemExit(128 + signum)
     except Exception:
         finish(io.Status.failed, state["steps"])
         raise
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     finish(io.Status.completed, state["steps"])
     manifest["summary"] = summary(cfg, mlog.metrics, manifest["wall_seconds"], folder)
     io.write_json(manifest, folder / io.MANIFEST)

@@ -20,8 +20,11 @@ def test_interrupted_run_keeps_completed_steps(tmp_path, sig, code):
     p = subprocess.Popen(args, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while time.time() < deadline:
-        if (out / "metrics.parquet").exists() and len(pd.read_parquet(out / "metrics.parquet")) >= 3:
-            break
+        try:  # the file may be replaced while pyarrow reads it: a reader-side race only
+            if len(pd.read_parquet(out / "metrics.parquet")) >= 3:
+                break
+        except OSError:
+            pass
         time.sleep(0.05)
     p.send_signal(sig)
     _, err = p.communicate(timeout=60)
