@@ -35,6 +35,13 @@ def test_plot_makes_every_figure_and_the_summary(sweep, cli, tmp_path):
     assert t.loc[t["planner"] == "mpts", "mean_rmse"].item() == pytest.approx(np.mean(mp), rel=1e-12)
 
 
+def test_pdf_on_request(sweep, cli, tmp_path):
+    r = cli(["plot", str(sweep), "--out", str(tmp_path / "pdf"), "--format", "pdf"])
+    assert r.returncode == 0, r.stderr
+    for f in ("rmse.pdf", "distance.pdf", "snapshots.pdf"):
+        assert (tmp_path / "pdf" / f).read_bytes().startswith(b"%PDF")
+
+
 def test_corrupt_and_incomplete_runs_are_skipped_with_a_warning(sweep, cli, tmp_path):
     import shutil
 
