@@ -19,7 +19,8 @@ import numpy as np
 PLANNER_ORDER = ("uct", "pareto", "mpts")
 LABELS = {"uct": "UCT", "pareto": "Pareto MCTS", "mpts": "MPTS"}
 COLORS = {"uct": "#7f7f7f", "pareto": "#1f77b4", "mpts": "#d62728"}
-IGNORED_KEYS = {"seed", "planner", "hydra.run.dir", "hydra.sweep.dir", "output.progress"}
+# experiment= selects a sweep (launcher, swept keys), not a setting to compare by
+IGNORED_KEYS = {"seed", "planner", "experiment", "hydra.run.dir", "hydra.sweep.dir", "output.progress"}
 
 
 class PlotError(Exception):
