@@ -23,8 +23,8 @@ from stmcts.gp import Bounds, GaussianProcess
 from stmcts.planners import DEFAULTS, Planner, PlannerKind, SearchParams
 from stmcts.primitives import PrimitiveLibrary
 
-#: Recovery when no primitive is valid at the root: turn in place by one division at a time.
-RECOVERY_ACTION = -1
+class MissionError(RuntimeError):
+    """The mission cannot go on (e.g. no primitive fits in the field); the message says why."""
 
 
 @dataclass
@@ -77,7 +77,10 @@ def _recover(library: PrimitiveLibrary, pose: np.ndarray, lo: float, hi: float, 
         turned[2] = (pose[2] + 2.0 * np.pi * k / divisions + np.pi) % (2.0 * np.pi) - np.pi
         if library.valid(turned, lo, hi).any():
             return turned
-    raise RuntimeError(f"no primitive is valid at {pose[:2]} in any heading: the field is too small for the primitives")
+    raise MissionError(
+        f"no primitive is valid at ({pose[0]:g}, {pose[1]:g}) in any heading: env.bounds is too small for "
+        "primitives.radius"
+    )
 
 
 def run_mission(

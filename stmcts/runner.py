@@ -105,7 +105,8 @@ def run_to_folder(cfg: Config, folder: Path, progress: bool = False, overrides: 
         finish(io.Status.interrupted, state["steps"])
         log.warning("%s after %d completed steps; %s keeps them", signal.Signals(signum).name, state["steps"], folder)
         raise SystemExit(128 + signum)
-    except Exception:
+    except Exception as e:
+        manifest["error"] = f"{type(e).__name__}: {e}"
         finish(io.Status.failed, state["steps"])
         raise
     finally:
@@ -139,13 +140,21 @@ def run_job(dcfg) -> float:
     if progress is None:
         progress = (not multirun) and sys.stderr.isatty()
     folder = Path(hc.runtime.output_dir)
-    if progress:
-        from tqdm.contrib.logging import logging_redirect_tqdm
+    from stmcts.mission import MissionError
 
-        with logging_redirect_tqdm():
-            manifest = run_to_folder(cfg, folder, progress=True, overrides=list(hc.overrides.task))
-    else:
-        manifest = run_to_folder(cfg, folder, overrides=list(hc.overrides.task))
+    try:
+        if progress:
+            from tqdm.contrib.logging import logging_redirect_tqdm
+
+            with logging_redirect_tqdm():
+                manifest = run_to_folder(cfg, folder, progress=True, overrides=list(hc.overrides.task))
+        else:
+            manifest = run_to_folder(cfg, folder, overrides=list(hc.overrides.task))
+    except MissionError as e:
+        if multirun:  # Hydra records the failed job and carries on with the others
+            raise
+        print(f"stmcts: error: {e} (run folder {folder} marked failed)", file=sys.stderr)
+        raise SystemExit(1)
     log.info(manifest["summary"])
     import pandas as pd
 

@@ -38,3 +38,43 @@ def test_interrupted_run_keeps_completed_steps(tmp_path, sig, code):
     assert list(m["step"]) == list(range(len(m)))
     assert set(t["step"]) == set(m["step"])
     assert not list(out.glob(".*.tmp"))
+
+
+def test_killed_run_leaves_valid_files_and_plot_skips_it(tmp_path):
+    """SIGKILL cannot be caught: the manifest stays 'running', but every table on disk is whole."""
+    from conftest import run_cli
+
+    out = tmp_path / "sw" / "0_uct_seed0"
+    args = [*STMCTS, "run", "planner=uct", "mission.steps=500", "mission.actions_per_step=1",
+            "planner.iterations=3", f"hydra.run.dir={out}"]
+    p = subprocess.Popen(args, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "trajectory.parquet").exists():
+        time.sleep(0.05)
+    time.sleep(0.5)
+    p.kill()
+    p.wait(timeout=30)
+    assert json.loads((out / "manifest.json").read_text())["status"] == "running"
+    m = pd.read_parquet(out / "metrics.parquet")
+    t = pd.read_parquet(out / "trajectory.parquet")
+    assert len(m) >= 1 and set(t["step"]) <= set(m["step"]) | {len(m)}
+    r = run_cli(["plot", str(tmp_path / "sw")], tmp_path)
+    assert r.returncode == 2 and "status 'running', not completed" in r.stderr
+
+
+def test_a_failing_job_does_not_lose_the_others(tmp_path):
+    """In a sweep, a job that fails at run time is marked failed; the rest complete and plot."""
+    from conftest import TINY, run_cli
+
+    # a 2 m field is too small for any 2.5 m primitive: that job fails once it tries to move
+    r = run_cli(["run", "-m", "env.bounds=[-75,75],[-1,1]", "robot.start=[0,0]", "env.hotspot.mean0=[0,0]",
+                 *TINY, "hydra.sweep.dir=sw"], tmp_path)
+    assert r.returncode == 1
+    jobs = sorted((tmp_path / "sw").glob("[0-9]*"))
+    status = {j.name: json.loads((j / "manifest.json").read_text()) for j in jobs}
+    assert status["0_mpts_seed0"]["status"] == "completed"
+    assert status["1_mpts_seed0"]["status"] == "failed"
+    assert "no primitive is valid" in status["1_mpts_seed0"]["error"]
+    r = run_cli(["plot", str(tmp_path / "sw"), "--out", str(tmp_path / "figs")], tmp_path)
+    assert r.returncode == 0 and "1_mpts_seed0: status 'failed'" in r.stderr
+    assert (tmp_path / "figs" / "rmse.png").exists()
