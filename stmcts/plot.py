@@ -495,7 +495,10 @@ def main(argv: list[str]) -> None:
             if not (run / "manifest.json").is_file() or not (run / "samples.parquet").is_file():
                 raise PlotError(f"{run}: not a run folder (no manifest.json or samples.parquet)")
             out.mkdir(parents=True, exist_ok=True)
-            gif = animate(run, out / f"{run.name}.gif")
+            try:
+                gif = animate(run, out / f"{run.name}.gif")
+            except Exception as e:  # noqa: BLE001 - unreadable YAML/parquet of one run: say which
+                raise PlotError(f"{run}: cannot animate ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})")
             print(f"wrote {gif}")
         files = make_all(args.paths, out, args.format)
     except PlotError as e:

@@ -111,3 +111,18 @@ def test_a_swept_numeric_key_groups_runs_and_draws_the_sensitivity_figure(cli, t
     assert sorted(t["group"].unique()) == ["forecast.noise_std=0.0", "forecast.noise_std=2.0"]
     assert len(t) == 4 and set(t["n_seeds"]) == {2}
     assert (tmp_path / "figs" / "sensitivity.png").stat().st_size > 0
+
+
+def test_plot_never_executes_what_it_reads(sweep, cli, tmp_path):
+    """YAML is read with safe_load: a python/object tag is refused, not run."""
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(next(sweep.glob("*_mpts_seed0")), run)
+    marker = tmp_path / "pwned"
+    (run / ".hydra" / "config.yaml").write_text(
+        f"env: !!python/object/apply:os.system ['touch {marker}']\n"
+    )
+    r = cli(["plot", str(run), "--out", str(tmp_path / "o"), "--animate", str(run)])
+    assert r.returncode == 2 and "cannot animate" in r.stderr and "Traceback" not in r.stderr
+    assert not marker.exists()
