@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import solve_triangular
+from scipy.linalg.lapack import dpotri
 
 _LOG_2PI = np.log(2.0 * np.pi)
 # Relative jitters tried in turn when a Cholesky factorisation fails (times the mean diagonal).
@@ -115,6 +116,7 @@ class GaussianProcess:
         self.L_ = np.zeros((0, 0))
         self.alpha_ = np.zeros(0)
         self.optimizer_ok_ = True
+        self._D2: np.ndarray | None = None  # squared distances of X_, cached during a fit
 
     # ---------------------------------------------------------------------------------------
     @property
@@ -177,7 +179,7 @@ class GaussianProcess:
         n = self.n
         if n == 0:
             return (0.0, np.zeros(3)) if eval_gradient else 0.0
-        D2 = sq_dist(self.X_, self.X_)
+        D2 = self._D2 if self._D2 is not None else sq_dist(self.X_, self.X_)
         Kf = sf2 * np.exp(D2 * (-0.5 / (ell * ell)))
         K = Kf.copy()
         K[np.diag_indices_from(K)] += sn2
@@ -189,13 +191,18 @@ class GaussianProcess:
         lml = -0.5 * self.y_ @ alpha - np.sum(np.log(np.diag(L))) - 0.5 * n * _LOG_2PI
         if not eval_gradient:
             return float(lml)
-        # ½ tr((α α^T − K^{-1}) dK/dθ_j)
-        Kinv = solve_triangular(L.T, solve_triangular(L, np.eye(n), lower=True), lower=False)
+        # ½ tr((α α^T − K^{-1}) dK/dθ_j); K^{-1} from the factor by LAPACK's potri (a third of
+        # the work of two triangular solves against the identity)
+        Kinv, info = dpotri(L, lower=1)
+        if info != 0:
+            return -np.inf, np.zeros(3)
+        Kinv = np.tril(Kinv) + np.tril(Kinv, -1).T
         W = np.outer(alpha, alpha) - Kinv
+        WK = W * Kf
         grad = 0.5 * np.array(
             [
-                np.sum(W * Kf),  # dK/dlog σ_f² = K_f
-                np.sum(W * Kf * D2) / (ell * ell),  # dK/dlog l = K_f ∘ D² / l²
+                np.sum(WK),  # dK/dlog σ_f² = K_f
+                np.sum(WK * D2) / (ell * ell),  # dK/dlog l = K_f ∘ D² / l²
                 sn2 * np.trace(W),  # dK/dlog σ_n² = σ_n² I
             ]
         )
@@ -218,11 +225,14 @@ class GaussianProcess:
                 return 1e300, np.zeros(3)
             return -lml, -grad
 
+        self._D2 = sq_dist(self.X_, self.X_)  # X is fixed while θ moves
         try:
             res = minimize(objective, theta0, jac=True, method="L-BFGS-B", bounds=bounds)
             ok = bool(np.all(np.isfinite(res.x))) and np.isfinite(res.fun) and -res.fun >= lml0
         except (ValueError, np.linalg.LinAlgError, FloatingPointError):
             ok = False
+        finally:
+            self._D2 = None
         self.optimizer_ok_ = ok
         self.theta = res.x if ok else theta0
 
