@@ -56,25 +56,42 @@ def _overrides(args: list[str]) -> tuple[list[str], bool]:
     return overrides, runs
 
 
-def _sweep_cases(overrides: list[str]) -> list[list[str]]:
-    """Override lists that together try every value of every swept key at least once
-    (one case per value, not the Cartesian product)."""
+def _config_groups() -> set[str]:
+    """Names of the config groups shipped in conf/ (planner, experiment, ...)."""
+    from importlib.resources import files
+
+    return {p.name for p in files("stmcts.conf").iterdir() if p.is_dir() and not p.name.startswith("_")}
+
+
+def _sweep_plan(overrides: list[str]) -> tuple[list[list[str]], list[tuple[str, list]]]:
+    """How to check every swept value once, not the Cartesian product.
+
+    Returns the override lists to compose (one per value of a swept config *group*, which can
+    change the config's shape) and, for swept plain keys, (key, values) pairs that are checked by
+    setting each value on the composed config, which is a hundred times cheaper than composing.
+    """
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
+    groups = _config_groups()
     parsed = OverridesParser.create().parse_overrides(overrides)
-    base, sweeps = [], []
+    base, group_sweeps, value_sweeps = [], [], []
     for o in parsed:
-        if o.is_sweep_override():
-            values = list(o.sweep_string_iterator())
-            sweeps.append((o.get_key_element(), values))
-            base.append(f"{o.get_key_element()}={values[0]}")
-        else:
+        key = o.get_key_element()
+        if not o.is_sweep_override():
             base.append(o.input_line)
+            continue
+        values = list(o.sweep_iterator())
+        base.append(f"{key}={list(o.sweep_string_iterator())[0]}")
+        name = key.lstrip("+~")
+        if name in groups or "/" in name:
+            group_sweeps.append((key, list(o.sweep_string_iterator())))
+        else:
+            value_sweeps.append((name, values[1:]))
     cases = [base]
-    for key, values in sweeps:
+    for key, values in group_sweeps:
         for v in values[1:]:
             cases.append([f"{key}={v}" if c.split("=")[0] == key else c for c in base])
-    return cases
+    return cases, value_sweeps
 
 
 def validate_overrides(overrides: list[str]) -> None:
@@ -83,6 +100,7 @@ def validate_overrides(overrides: list[str]) -> None:
     from hydra import compose, initialize_config_module
     from hydra.core.global_hydra import GlobalHydra
     from hydra.errors import HydraException
+    from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
     from stmcts.config import ConfigError, register_configs, to_config
@@ -91,18 +109,35 @@ def validate_overrides(overrides: list[str]) -> None:
     try:
         # Sweep syntax may come without -m when a config sets hydra.mode=MULTIRUN
         # (+experiment=paper); Hydra itself rejects it otherwise.
-        cases = _sweep_cases(overrides)
+        cases, value_sweeps = _sweep_plan(overrides)
     except HydraException as e:
         _error(_first_line(e))
     GlobalHydra.instance().clear()
     try:
         with initialize_config_module("stmcts.conf", version_base="1.3"):
+            composed = []
             for case in cases:
                 job = [o for o in case if not o.lstrip("+~").startswith("hydra")]
                 try:
-                    to_config(compose("config", overrides=job))
+                    composed.append(compose("config", overrides=job))
+                    to_config(composed[-1])
                 except (HydraException, OmegaConfBaseException, ConfigError) as e:
                     _error(_describe(e))
+            # each value of a swept plain key, set on the first composed case
+            cfg = composed[0]
+            for key, values in value_sweeps:
+                if key.startswith("hydra"):
+                    continue
+                old = OmegaConf.select(cfg, key)
+                for v in values:
+                    try:
+                        OmegaConf.update(cfg, key, v, merge=True)
+                        to_config(cfg)
+                    except ConfigError as e:
+                        _error(str(e))
+                    except OmegaConfBaseException as e:
+                        _error(f"{key}={v}: {_first_line(e)}")
+                OmegaConf.update(cfg, key, old, merge=False)
     finally:
         GlobalHydra.instance().clear()
 

@@ -57,9 +57,18 @@ def test_bad_input_one_line_exit_2_nothing_written(cli, tmp_path, override, need
     assert not (tmp_path / "outputs").exists()
 
 
-def test_bad_value_in_a_sweep_is_caught_before_any_job(cli, tmp_path):
-    r = cli(["run", "-m", "planner=uct,mpts", "planner.iterations=5,0"])
-    assert r.returncode == 2 and "planner.iterations=0" in r.stderr
+@pytest.mark.parametrize(
+    "sweep, needle",
+    [
+        (["planner=uct,mpts", "planner.iterations=5,0"], "planner.iterations=0 is not allowed"),
+        (["seed=range(0,50)", "forecast.noise_std=0.1,-1"], "forecast.noise_std=-1.0 is not allowed"),
+        (["seed=0,1,abc"], "seed=abc: Value 'abc'"),
+        (["planner=uct,mptss"], "planner=mptss is not an option"),
+    ],
+)
+def test_bad_value_in_a_sweep_is_caught_before_any_job(cli, tmp_path, sweep, needle):
+    r = cli(["run", "-m", *sweep])
+    assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert not (tmp_path / "outputs").exists() and not (tmp_path / "multirun").exists()
 
 
