@@ -99,7 +99,11 @@ def run_to_folder(cfg: Config, folder: Path, progress: bool = False, overrides: 
     try:
         mlog = run_mission(cfg, on_step=on_step, progress=progress)
         with signals:
-            io.write_tables(mlog, folder)
+            if not (folder / "snapshots.parquet").exists():  # no snapshot step was reached
+                io.write_tables(mlog, folder, names=("snapshots",))
+            wall = time.perf_counter() - start
+            manifest["summary"] = summary(cfg, mlog.metrics, wall, folder)
+            finish(io.Status.completed, state["steps"])
     except (_Interrupted, KeyboardInterrupt) as e:
         signum = e.signum if isinstance(e, _Interrupted) else signal.SIGINT
         finish(io.Status.interrupted, state["steps"])
@@ -112,9 +116,6 @@ def run_to_folder(cfg: Config, folder: Path, progress: bool = False, overrides: 
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    finish(io.Status.completed, state["steps"])
-    manifest["summary"] = summary(cfg, mlog.metrics, manifest["wall_seconds"], folder)
-    io.write_json(manifest, folder / io.MANIFEST)
     return manifest
 
 
