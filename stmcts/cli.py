@@ -117,9 +117,8 @@ def validate_overrides(overrides: list[str]) -> None:
         with initialize_config_module("stmcts.conf", version_base="1.3"):
             composed = []
             for case in cases:
-                job = [o for o in case if not o.lstrip("+~").startswith("hydra")]
-                try:
-                    composed.append(compose("config", overrides=job))
+                try:  # hydra/... overrides too: an unknown launcher is caught here
+                    composed.append(compose("config", overrides=case))
                     to_config(composed[-1])
                 except (HydraException, OmegaConfBaseException, ConfigError) as e:
                     _error(_describe(e))
@@ -155,7 +154,7 @@ def _describe(e: BaseException) -> str:
 
     text = str(e)
     if isinstance(e, MissingConfigException) and getattr(e, "options", None):
-        m = re.search(r"Could not find '([^/']+)/([^']+)'", text)
+        m = re.search(r"Could not find '(.+)/([^/']+)'", text)
         if m:
             return f"{m.group(1)}={m.group(2)} is not an option; allowed: {', '.join(e.options)}"
     m = re.search(r"Could not override '([^']+)'", text)

@@ -46,6 +46,7 @@ def test_run_writes_the_run_folder(cli, tmp_path):
         ("+foo=1", "unknown key 'foo'; allowed: seed, env"),
         ("gp.window=0", "gp.window=0"),
         ("predictor.kind=bad", "predictor.kind=bad"),
+        ("hydra/launcher=nope", "hydra/launcher=nope is not an option; allowed: basic, joblib"),
     ],
 )
 def test_bad_input_one_line_exit_2_nothing_written(cli, tmp_path, override, needle):
