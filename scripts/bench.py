@@ -110,8 +110,11 @@ def bench_missions(quick: bool, tmp: Path) -> None:
         wall, rss = mission_subprocess([f"planner={kind}", "seed=0", *steps], tmp)
         row("mission", f"{kind} mission wall time{' (10 steps)' if quick else ''}", wall, "s")
         row("mission", f"{kind} peak RSS", rss, "MB")
-    wall, rss = mission_subprocess(["planner=mpts", "seed=0", "gp.window=null", *steps], tmp)
-    row("scaling", "mpts mission, gp.window=null", wall, "s", "every sample kept")
+    # Keeping every sample makes each node's conditioning set grow with the mission (no rank-k
+    # updates or sparse approximation yet), so only the first steps are timed.
+    for n_steps in (5, 10):
+        wall, rss = mission_subprocess(["planner=mpts", "seed=0", "gp.window=null", f"mission.steps={n_steps}"], tmp)
+        row("scaling", f"mpts gp.window=null, {n_steps} steps", wall, "s", f"peak RSS {rss:.0f} MB; every sample kept")
 
 
 def bench_gp(quick: bool) -> None:
