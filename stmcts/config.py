@@ -187,6 +187,9 @@ class GPConfig:
 class OutputConfig:
     snapshot_steps: list[int] = field(default_factory=lambda: [15, 30, 45, 59])
     progress: Optional[bool] = None  # null: a progress bar only in an interactive terminal
+    # A job whose folder already holds a completed run with the same overrides is skipped, so
+    # rerunning a sweep into the same hydra.sweep.dir finishes only what is missing.
+    resume: bool = True
 
 
 @dataclass

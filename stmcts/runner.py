@@ -119,6 +119,21 @@ def run_to_folder(cfg: Config, folder: Path, progress: bool = False, overrides: 
     return manifest
 
 
+def _completed(folder: Path, overrides: list[str]) -> float | None:
+    """Mean RMSE of a completed run with these overrides already in `folder`, else None."""
+    import json
+
+    try:
+        manifest = json.loads((folder / "manifest.json").read_text())
+        if manifest.get("status") != "completed" or manifest.get("overrides") != overrides:
+            return None
+        import pandas as pd
+
+        return float(pd.read_parquet(folder / "metrics.parquet")["rmse"].mean())
+    except Exception:  # noqa: BLE001 - no, or an unreadable, previous run: run it
+        return None
+
+
 def _main_thread() -> bool:
     import threading
 
@@ -141,6 +156,11 @@ def run_job(dcfg) -> float:
     if progress is None:
         progress = (not multirun) and sys.stderr.isatty()
     folder = Path(hc.runtime.output_dir)
+    overrides = list(hc.overrides.task)
+    done = _completed(folder, overrides) if cfg.output.resume else None
+    if done is not None:
+        log.info("%s already holds this completed run; skipped (output.resume=false reruns it)", folder)
+        return done
     from stmcts.mission import MissionError
 
     try:
@@ -148,9 +168,9 @@ def run_job(dcfg) -> float:
             from tqdm.contrib.logging import logging_redirect_tqdm
 
             with logging_redirect_tqdm():
-                manifest = run_to_folder(cfg, folder, progress=True, overrides=list(hc.overrides.task))
+                manifest = run_to_folder(cfg, folder, progress=True, overrides=overrides)
         else:
-            manifest = run_to_folder(cfg, folder, overrides=list(hc.overrides.task))
+            manifest = run_to_folder(cfg, folder, overrides=overrides)
     except MissionError as e:
         if multirun:  # Hydra records the failed job and carries on with the others
             raise

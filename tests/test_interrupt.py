@@ -78,3 +78,29 @@ def test_a_failing_job_does_not_lose_the_others(tmp_path):
     r = run_cli(["plot", str(tmp_path / "sw"), "--out", str(tmp_path / "figs")], tmp_path)
     assert r.returncode == 0 and "1_mpts_seed0: status 'failed'" in r.stderr
     assert (tmp_path / "figs" / "rmse.png").exists()
+
+
+def test_rerunning_a_sweep_finishes_only_what_is_missing(tmp_path):
+    """After a crash or kill, the same command into the same sweep folder reruns only the jobs
+    whose manifest is not 'completed'."""
+    from conftest import TINY, run_cli
+
+    args = ["run", "-m", "planner=uct,mpts", "seed=0,1", *TINY, "hydra.sweep.dir=sw"]
+    assert run_cli(args, tmp_path).returncode == 0
+    jobs = {j.name: j for j in (tmp_path / "sw").glob("[0-9]*")}
+    broken = jobs["3_mpts_seed1"]
+    man = json.loads((broken / "manifest.json").read_text())
+    man["status"] = "running"
+    (broken / "manifest.json").write_text(json.dumps(man))
+    before = {n: (j / "metrics.parquet").stat().st_mtime_ns for n, j in jobs.items()}
+    r = run_cli(args, tmp_path)
+    assert r.returncode == 0, r.stderr
+    after = {n: (j / "metrics.parquet").stat().st_mtime_ns for n, j in jobs.items()}
+    assert [n for n in jobs if after[n] != before[n]] == ["3_mpts_seed1"]
+    assert all(json.loads((j / "manifest.json").read_text())["status"] == "completed" for j in jobs.values())
+    assert r.stdout.count("skipped") + r.stderr.count("skipped") == 3
+    # output.resume=false reruns everything
+    r = run_cli([*args, "output.resume=false"], tmp_path)
+    assert r.returncode == 0
+    again = {n: (j / "metrics.parquet").stat().st_mtime_ns for n, j in jobs.items()}
+    assert all(again[n] != after[n] for n in jobs)
