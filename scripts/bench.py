@@ -126,7 +126,7 @@ def bench_gp(quick: bool) -> None:
         return
     import warnings
 
-    sizes = (25, 100, 500) if quick else (25, 100, 500, 1500)
+    sizes = (25, 100, 500) if quick else (25, 100, 500, 1000, 1500)
     for n in sizes:
         rng = np.random.default_rng(n)
         X = rng.uniform(-75, 75, (n, 2))
