@@ -265,9 +265,8 @@ class GaussianProcess:
         """(m, m) posterior covariance of f at Xs [units of y²], also conditioned on noisy
         observations at the points `given` (k, 2) whose values are not needed (fantasised).
         """
-        _, cov = self.predict(Xs, full_cov=True)
         if given is None or len(given) == 0:
-            return cov
+            return self.predict(Xs, full_cov=True)[1]
         given = np.asarray(given, dtype=float).reshape(-1, 2)
         _, joint = self.predict(np.vstack([given, Xs]), full_cov=True)
         k = given.shape[0]

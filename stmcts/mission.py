@@ -20,7 +20,7 @@ from stmcts.env import (
     Sensor, VortexCurrent, advance, rmse, spawn_streams,
 )
 from stmcts.gp import Bounds, GaussianProcess
-from stmcts.planners import DEFAULTS, Planner, PlannerKind, SearchParams
+from stmcts.planners import SELECTION, Planner, PlannerKind, SearchParams
 from stmcts.primitives import PrimitiveLibrary
 
 class MissionError(RuntimeError):
@@ -58,9 +58,8 @@ def make_library(cfg: Config) -> PrimitiveLibrary:
 
 def make_planner(cfg: Config, library: PrimitiveLibrary, grid: Grid, forecast: ForecastCurrent) -> Planner:
     p = cfg.planner
-    selection, _ = DEFAULTS[p.kind]
     params = SearchParams(
-        iterations=p.iterations, rollout_depth=p.rollout_depth, selection=selection, final=p.final,
+        iterations=p.iterations, rollout_depth=p.rollout_depth, selection=SELECTION[p.kind], final=p.final,
         exploration=p.exploration, time_budget_ms=p.time_budget_ms,
     )
     return Planner(

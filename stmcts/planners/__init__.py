@@ -170,8 +170,9 @@ class Decision:
     field_peak: tuple[float, float] | None
 
 
-DEFAULTS: dict[PlannerKind, tuple[Selection, FinalRule]] = {
-    PlannerKind.uct: (Selection.ucb1, FinalRule.best_mean),
-    PlannerKind.pareto: (Selection.pareto_ucb, FinalRule.pareto_front),
-    PlannerKind.mpts: (Selection.pareto_ucb, FinalRule.pareto_front),
+#: Child selection per planner (the final-action rule comes from the config: conf/planner/*.yaml).
+SELECTION: dict[PlannerKind, Selection] = {
+    PlannerKind.uct: Selection.ucb1,
+    PlannerKind.pareto: Selection.pareto_ucb,
+    PlannerKind.mpts: Selection.pareto_ucb,
 }
