@@ -1,0 +1,37 @@
+"""Sweeps through Submitit: run locally end to end; the Slurm config composes and validates."""
+
+import json
+
+import pandas as pd
+import pytest
+
+from conftest import TINY
+
+pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+
+
+def test_submitit_local_sweep_then_plot(cli, tmp_path):
+    r = cli(["run", "-m", "hydra/launcher=local", "planner=uct,mpts", "seed=0", *TINY, "hydra.sweep.dir=sw"])
+    assert r.returncode == 0, r.stderr
+    jobs = sorted(p.name for p in (tmp_path / "sw").glob("[0-9]*"))
+    assert jobs == ["0_uct_seed0", "1_mpts_seed0"]
+    for j in jobs:
+        assert json.loads((tmp_path / "sw" / j / "manifest.json").read_text())["status"] == "completed"
+    # the same tables as a run on the basic launcher
+    r = cli(["run", "planner=mpts", "seed=0", *TINY, "hydra.run.dir=single"])
+    assert r.returncode == 0, r.stderr
+    a = pd.read_parquet(tmp_path / "sw" / "1_mpts_seed0" / "samples.parquet")
+    b = pd.read_parquet(tmp_path / "single" / "samples.parquet")
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
+    r = cli(["plot", str(tmp_path / "sw"), "--out", str(tmp_path / "figs")])
+    assert r.returncode == 0, r.stderr
+    assert set(pd.read_csv(tmp_path / "figs" / "summary.csv")["planner"]) == {"uct", "mpts"}
+
+
+def test_slurm_launcher_config_composes_with_the_workload_defaults(cli):
+    r = cli(["run", "hydra/launcher=slurm", "--cfg", "hydra"])
+    assert r.returncode == 0, r.stderr
+    launcher = r.stdout.split("  launcher:")[1]
+    for line in ("cpus_per_task: 1", "mem_gb: 1", "timeout_min: 10", "array_parallelism: 256",
+                 "SlurmLauncher", "OMP_NUM_THREADS=$SLURM_CPUS_PER_TASK"):
+        assert line in launcher, line
