@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 RUN_ARGS ?=
 
-.PHONY: run test bench clean
+.PHONY: run test bench test-ray clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -30,5 +30,15 @@ test: $(TEST_STAMP)
 bench: $(TEST_STAMP)
 	$(BIN)/python scripts/bench.py
 
+# Ray is heavy (~400 MB) and pins old cloudpickle/joblib: its own environment, not in `make test`.
+.venv-ray/.installed: pyproject.toml
+	$(PYTHON) -m venv .venv-ray
+	.venv-ray/bin/python -m pip install --quiet --upgrade pip
+	.venv-ray/bin/python -m pip install --quiet -e '.[ray]'
+	touch $@
+
+test-ray: .venv-ray/.installed
+	scripts/test_ray.sh
+
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) .venv-ray build *.egg-info
