@@ -48,9 +48,10 @@ def _overrides(args: list[str]) -> tuple[list[str], bool]:
             continue
         elif a in ("-h", "--help", "--hydra-help", "--version", "--resolve"):
             runs = runs and a == "--resolve"
-        elif a.split("=")[0] in _HYDRA_FLAGS_WITH_VALUE:
-            runs = False if a.split("=")[0] not in ("--config-dir", "-cd") else runs
-            skip = "=" not in a
+        elif (flag := a.split("=")[0]) in _HYDRA_FLAGS_WITH_VALUE:
+            if flag not in ("--config-dir", "-cd"):  # --cfg, --info, ...: print, don't run
+                runs = False
+            skip = "=" not in a  # the value is the next argument
         elif not a.startswith("-"):
             overrides.append(a)
     return overrides, runs

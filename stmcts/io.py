@@ -70,38 +70,47 @@ def write_json(obj: Any, path: Path) -> None:
     _atomic(path, write)
 
 
-def tables(log: MissionLog) -> dict[str, Any]:
-    """The log as DataFrames, one per table."""
+def tables(log: MissionLog, names: tuple[str, ...] = TABLES) -> dict[str, Any]:
+    """The log as DataFrames, one per table in `names`."""
     import pandas as pd
 
-    snaps = []
-    if log.snapshots:
-        pts = log.grid.points()
-        for step, fields in sorted(log.snapshots.items()):
-            snaps.append(
-                pd.DataFrame(
-                    dict(
-                        step=np.full(pts.shape[0], step, dtype=np.int32),
-                        x=pts[:, 0].astype(np.float32),
-                        y=pts[:, 1].astype(np.float32),
-                        truth=fields["truth"].ravel(),
-                        estimate=fields["estimate"].ravel(),
-                    )
-                )
+    out: dict[str, Any] = {}
+    if "metrics" in names:
+        out["metrics"] = pd.DataFrame(log.metrics)
+    if "trajectory" in names:
+        out["trajectory"] = pd.DataFrame(log.trajectory)
+    if "samples" in names:
+        out["samples"] = pd.DataFrame(log.samples, columns=["step", "action", "x", "y", "value"])
+    if "snapshots" in names:
+        out["snapshots"] = _snapshots(log)
+    return out
+
+
+def _snapshots(log: MissionLog):
+    """Truth and estimate on the grid at the snapshot steps, long format."""
+    import pandas as pd
+
+    if not log.snapshots:
+        return pd.DataFrame(columns=["step", "x", "y", "truth", "estimate"])
+    pts = log.grid.points()
+    frames = [
+        pd.DataFrame(
+            dict(
+                step=np.full(pts.shape[0], step, dtype=np.int32),
+                x=pts[:, 0].astype(np.float32),
+                y=pts[:, 1].astype(np.float32),
+                truth=fields["truth"].ravel(),
+                estimate=fields["estimate"].ravel(),
             )
-    snapshots = pd.concat(snaps, ignore_index=True) if snaps else pd.DataFrame(columns=["step", "x", "y", "truth", "estimate"])
-    return dict(
-        metrics=pd.DataFrame(log.metrics),
-        trajectory=pd.DataFrame(log.trajectory),
-        samples=pd.DataFrame(log.samples, columns=["step", "action", "x", "y", "value"]),
-        snapshots=snapshots,
-    )
+        )
+        for step, fields in sorted(log.snapshots.items())
+    ]
+    return pd.concat(frames, ignore_index=True)
 
 
 def write_tables(log: MissionLog, folder: Path, names: tuple[str, ...] = TABLES) -> None:
-    frames = tables(log)
-    for name in names:
-        write_parquet(frames[name], Path(folder) / f"{name}.parquet")
+    for name, df in tables(log, names).items():
+        write_parquet(df, Path(folder) / f"{name}.parquet")
 
 
 def git_commit() -> str | None:

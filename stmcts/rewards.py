@@ -65,10 +65,9 @@ class PathInformation:
         K, M, _ = local_points.shape
         self.counts = np.asarray(counts)
         self.mask = np.arange(M)[None, :] < self.counts[:, None]  # (K, M) real points
-        mask2 = self.mask[:, :, None] & self.mask[:, None, :]
-        self.mask2 = mask2
+        self.mask2 = self.mask[:, :, None] & self.mask[:, None, :]  # (K, M, M)
         blocks = np.stack([se_kernel(p, p, gp.lengthscale, gp.signal_var) for p in local_points])
-        self.blocks = np.where(mask2, blocks, 0.0)  # (K, M, M), zero outside the real points
+        self.blocks = np.where(self.mask2, blocks, 0.0)  # zero outside the real points
         self.noise_eye = self.noise_var * np.eye(M)
         n = gp.n
         Linv = solve_triangular(gp.L_, np.eye(n), lower=True) if n else np.zeros((0, 0))
@@ -105,16 +104,6 @@ class PathInformation:
         Linv[p:, :p] = -(Ls_inv @ V.T) @ cond.Linv
         Linv[p:, p:] = Ls_inv
         return Conditioning(np.vstack([cond.P, X]), Linv)
-
-    def evaluate(self, cond: Conditioning, k: int, X: np.ndarray, extend: bool) -> tuple[float, Conditioning | None]:
-        """ARV of primitive k alone, with world sample points X (m, 2); with `extend`, also
-        the child's conditioning. (The search uses :meth:`batch`; this is the same numbers.)"""
-        M = self.mask.shape[1]
-        pts = np.zeros((self.counts.size, M, 2))
-        pts[k, : X.shape[0]] = X
-        pts[k, X.shape[0]:] = X[-1]
-        values, factors = self.batch(cond, pts)
-        return float(values[k]), (self.extend(cond, factors, k, X) if extend else None)
 
 
 def _batched_solve(B: np.ndarray, S: np.ndarray) -> np.ndarray:

@@ -60,9 +60,12 @@ def test_tree_arv_along_a_plan_matches_sklearn(data):
     cond = info.root
     seen = X
     for k in (5, 0, 9):
+        values, factors = info.batch(cond, lib.place_points(pose))
+        for j in range(lib.size):  # every primitive of the batch, not only the one taken
+            ref = _arv_direct(_sk_cov(seen, lib.place_points(pose, j)))
+            assert values[j] == pytest.approx(ref, rel=1e-8)
         pts = lib.place_points(pose, k)
-        value, cond = info.evaluate(cond, k, pts, extend=True)
-        assert value == pytest.approx(_arv_direct(_sk_cov(seen, pts)), rel=1e-8)
+        cond = info.extend(cond, factors, k, pts)
         seen = np.vstack([seen, pts])
         pose = lib.end_pose(pose, k)
     np.testing.assert_allclose(cond.P, seen)
@@ -73,7 +76,7 @@ def test_tree_arv_without_data_and_units():
     empty = GaussianProcess(ELL, SF2, SN2, normalize_y=False).fit(np.zeros((0, 2)), np.zeros(0))
     info = PathInformation(empty, lib.points, lib.counts)
     pts = lib.place_points(np.zeros(3), 5)
-    value, _ = info.evaluate(info.root, 5, pts, extend=False)
+    value = info.batch(info.root, lib.place_points(np.zeros(3)))[0][5]
     S = SF2 * np.exp(-0.5 * ((pts[:, None] - pts[None]) ** 2).sum(-1) / ELL**2)
     assert value == pytest.approx(_arv_direct(S), rel=1e-9)
     # ARV carries the units of y²: scaling y by c scales it by c² (normalised hyperparameters)
