@@ -80,6 +80,34 @@ def bilinear(field: np.ndarray, grid: Grid, xy: np.ndarray) -> np.ndarray:
     return (f00 * (1 - fu) + f01 * fu) * (1 - fv) + (f10 * (1 - fu) + f11 * fu) * fv
 
 
+class Bilinear:
+    """:func:`bilinear` of one field, tabulated for many small queries (the tree search's
+    hotspot reward): each cell's coefficients (f00, f01 − f00, f10 − f00, f11 − f10 − f01 + f00)
+    are stored once, so a query is one gather and one contraction. The same interpolant,
+    edge clamping included; values agree to rounding."""
+
+    def __init__(self, field: np.ndarray, grid: Grid):
+        f00, f01, f10, f11 = field[:-1, :-1], field[:-1, 1:], field[1:, :-1], field[1:, 1:]
+        self.table = np.stack([f00, f01 - f00, f10 - f00, f11 - f10 - f01 + f00], axis=-1).reshape(-1, 4)
+        self.lo, self.spacing, self.n = grid.lo, grid.spacing, field.shape[0]
+        self._stride = np.array([1, self.n - 1])  # (i, j) -> cell j * (n - 1) + i
+
+    def mean(self, xy: np.ndarray) -> float:
+        """Mean of the interpolated field over the points xy (m, 2) [m]."""
+        m = xy.shape[0]
+        uv = (xy - self.lo) / self.spacing
+        np.maximum(uv, 0.0, out=uv)
+        np.minimum(uv, self.n - 1.0, out=uv)
+        ij = uv.astype(np.intp)
+        np.minimum(ij, self.n - 2, out=ij)
+        uv -= ij  # (fu, fv)
+        w = np.empty((m, 4))
+        w[:, 0] = 1.0
+        w[:, 1:3] = uv
+        np.multiply(uv[:, 0], uv[:, 1], out=w[:, 3])
+        return float(np.einsum("ij,ij->", self.table[ij @ self._stride], w)) / m
+
+
 def rmse(estimate: np.ndarray, truth: np.ndarray) -> float:
     """Root mean square error between two fields of equal shape."""
     d = np.asarray(estimate, dtype=float) - np.asarray(truth, dtype=float)

@@ -45,6 +45,34 @@ def _front_nd(U: np.ndarray) -> np.ndarray:
     return np.flatnonzero(~dominated)
 
 
+def pareto_front_small(U: list[list[float]]) -> list[int]:
+    """:func:`pareto_front` of a few rows given as Python lists, in plain Python.
+
+    The tree search calls this once per selection step on ~10 children, where numpy's per-call
+    overhead would cost more than the comparisons; the result is the same (tested).
+    """
+    if not U:
+        return []
+    if len(U[0]) != 2:
+        return pareto_front(np.array(U, dtype=float)).tolist()
+    rows = [i for i, (u1, u2) in enumerate(U) if u1 == u1 and u2 == u2]  # drop NaN rows
+    if not rows:
+        return []
+    order = sorted(rows, key=lambda i: (-U[i][0], -U[i][1]))
+    first = order[0]
+    keep = [first]
+    best2, best1_at_best2 = U[first][1], U[first][0]
+    for i in order[1:]:
+        u1, u2 = U[i]
+        if u2 > best2:
+            keep.append(i)
+            best2, best1_at_best2 = u2, u1
+        elif u2 == best2 and not (best1_at_best2 > u1):
+            keep.append(i)
+    keep.sort()
+    return keep
+
+
 def pareto_front(U: np.ndarray) -> np.ndarray:
     """Sorted row indices of the non-dominated rows of U (K, D), objectives maximised.
 

@@ -13,9 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import solve_triangular
+from scipy.linalg.lapack import dposv, dpotrf, dtrtri
 
 from stmcts.env import Grid, bilinear
 from stmcts.gp import GaussianProcess, robust_cholesky, se_kernel
+from stmcts.primitives import PrimitiveLibrary
 
 
 def arv(gp: GaussianProcess, X: np.ndarray, conditioned_on: np.ndarray | None = None) -> float:
@@ -45,87 +47,120 @@ class Conditioning:
     Linv: np.ndarray
 
 
+@dataclass(frozen=True)
+class ArvFactors:
+    """What conditioning on a primitive's points X (m, 2) after P takes:
+    V = L_P^{-1} K(P, X) (p, m) and the Schur complement B = Σ(X | P) + σ_n² I (m, m)."""
+
+    V: np.ndarray
+    B: np.ndarray
+
+
 class PathInformation:
     """ARV of primitives placed anywhere in the tree, for one decision's fixed GP.
 
     Parameters
     ----------
     gp: the fitted model; its data and hyperparameters are frozen for the search.
-    local_points: (K, M, 2) sample points of each primitive in the robot frame, padded past
-        ``counts[k]``; counts: (K,) number of real points per primitive.
+    library: the motion primitives; ``points`` (K, M, 2) in the robot frame, padded past
+        ``counts[k]``, and ``ends`` (K, 3), the pose each ends at.
 
-    The SE kernel only sees distances, so each primitive's own prior block K(X_k, X_k) is the
-    same at every pose: it is computed once here, not once per node.
+    The SE kernel only sees distances, so each primitive's own prior block K(X_k, X_k), and the
+    block K(X_b, X_a) between primitive b and a primitive a taken right after it, are the same
+    at every pose: they are computed once here, not once per node.
+
+    The search evaluates one primitive at a time (:meth:`single`): with ~6 points a primitive,
+    the cost is numpy's and LAPACK's per-call overhead, so the calls go straight to LAPACK.
     """
 
-    def __init__(self, gp: GaussianProcess, local_points: np.ndarray, counts: np.ndarray):
+    def __init__(self, gp: GaussianProcess, library: PrimitiveLibrary):
         self.noise_var = gp.noise_var
         self.out_scale = gp.y_scale_**2
         self.lengthscale, self.signal_var = gp.lengthscale, gp.signal_var
-        K, M, _ = local_points.shape
-        self.counts = np.asarray(counts)
-        self.mask = np.arange(M)[None, :] < self.counts[:, None]  # (K, M) real points
-        self.mask2 = self.mask[:, :, None] & self.mask[:, None, :]  # (K, M, M)
-        blocks = np.stack([se_kernel(p, p, gp.lengthscale, gp.signal_var) for p in local_points])
-        self.blocks = np.where(self.mask2, blocks, 0.0)  # zero outside the real points
+        local = library.points
+        K, M, _ = local.shape
+        self.counts = np.asarray(library.counts)
+        self.blocks = np.stack([se_kernel(p, p, gp.lengthscale, gp.signal_var) for p in local])  # (K, M, M)
+        # pairs[b, :, a] = K(X_b, X_a) with X_a placed at the end of b, in b's frame
+        after = np.stack([library.place_points(end) for end in library.ends])  # (K_b, K_a, M, 2)
+        flat = se_kernel(local.reshape(-1, 2), after.reshape(-1, 2), gp.lengthscale, gp.signal_var)
+        self.pairs = flat.reshape(K, M, K, K, M)[np.arange(K), :, np.arange(K)]  # (K_b, M, K_a, M)
         self.noise_eye = self.noise_var * np.eye(M)
         n = gp.n
         Linv = solve_triangular(gp.L_, np.eye(n), lower=True) if n else np.zeros((0, 0))
         self.root = Conditioning(gp.X_.copy(), Linv)
 
-    def batch(self, cond: Conditioning, points: np.ndarray) -> tuple[np.ndarray, "ArvFactors"]:
-        """ARV (K,) of every primitive with world points (K, M, 2) given `cond`, and the
-        factors that :meth:`extend` needs to condition a child on one of them."""
-        K, M, _ = points.shape
-        p = cond.P.shape[0]
-        # V = L_P^{-1} K(P, X); S = Σ(X | P) = K(X, X) − V^T V   (Eq. 2), for all K at once
-        V = (cond.Linv @ se_kernel(cond.P, points.reshape(-1, 2), self.lengthscale, self.signal_var))
-        V = V.reshape(p, K, M).transpose(1, 0, 2)  # (K, p, M)
-        S = self.blocks - np.where(self.mask2, np.matmul(V.transpose(0, 2, 1), V), 0.0)
-        # B = S + σ²I is the Schur complement of the child's kernel matrix; padded rows are
-        # decoupled (σ² on the diagonal, zeros elsewhere), so they add nothing below.
-        B = S + self.noise_eye
-        # tr Σ(X) − tr(Σ(X) − S B^{-1} S) = tr(S B^{-1} S) = sum(S ∘ B^{-1} S)   (Eq. 4)
-        values = np.einsum("kij,kij->k", S, _batched_solve(B, S)) / self.counts * self.out_scale
-        return np.maximum(values, 0.0), ArvFactors(V, B)
+    def _kernel(self, P: np.ndarray, X: np.ndarray) -> np.ndarray:
+        """se_kernel(P, X) with fewer temporaries (the search's hottest call)."""
+        d = P[:, 0, None] - X[:, 0]
+        e = P[:, 1, None] - X[:, 1]
+        d *= d
+        e *= e
+        d += e
+        d *= -0.5 / (self.lengthscale * self.lengthscale)
+        np.exp(d, out=d)
+        d *= self.signal_var
+        return d
 
-    def extend(self, cond: Conditioning, factors: "ArvFactors", k: int, X: np.ndarray) -> Conditioning:
-        """The conditioning of the child that also observed primitive k's points X (m, 2).
+    def _arv(self, S: np.ndarray, B: np.ndarray) -> float:
+        """tr Σ(X) − tr(Σ(X) − S B^{-1} S) = tr(S B^{-1} S) = sum(S ∘ B^{-1} S)   (Eq. 4),
+        per point, in the units of y²."""
+        return max(float(np.vdot(S, spd_solve(B, S))) / S.shape[0] * self.out_scale, 0.0)
 
-        chol(K_P'P' + σ²I) = [[L_P, 0], [V^T, L_s]], so its inverse is
+    def single(self, cond: Conditioning, k: int, X: np.ndarray) -> tuple[float, ArvFactors]:
+        """ARV of primitive k at its world points X (m, 2) given `cond`, and the factors
+        that :meth:`extend` and :meth:`arv_after` take."""
+        m = X.shape[0]
+        # V = L_P^{-1} K(P, X); S = Σ(X | P) = K(X, X) − V^T V   (Eq. 2)
+        V = cond.Linv @ self._kernel(cond.P, X)
+        S = self.blocks[k, :m, :m] - V.T @ V
+        B = S + self.noise_eye[:m, :m]
+        return self._arv(S, B), ArvFactors(V, B)
+
+    def extend(self, cond: Conditioning, factors: ArvFactors, X: np.ndarray) -> Conditioning:
+        """The conditioning of the child that also observed the points X (m, 2) that
+        `factors` came from.
+
+        chol(K_P'P' + σ²I) = [[L_P, 0], [V^T, L_s]] with L_s = chol(B), so its inverse is
         [[L_P^{-1}, 0], [−L_s^{-1} V^T L_P^{-1}, L_s^{-1}]]: a rank-m block update.
         """
         m = X.shape[0]
-        V = factors.V[k][:, :m]
-        Ls_inv = np.linalg.inv(robust_cholesky(factors.B[k][:m, :m]))
+        Ls_inv, info = dtrtri(spd_cholesky(factors.B), lower=1)
         p = cond.Linv.shape[0]
         Linv = np.zeros((p + m, p + m))
         Linv[:p, :p] = cond.Linv
-        Linv[p:, :p] = -(Ls_inv @ V.T) @ cond.Linv
+        Linv[p:, :p] = -(Ls_inv @ factors.V.T) @ cond.Linv
         Linv[p:, p:] = Ls_inv
         return Conditioning(np.vstack([cond.P, X]), Linv)
 
+    def arv_after(self, cond: Conditioning, factors: ArvFactors, b: int, a: int, X: np.ndarray) -> float:
+        """ARV of primitive a at points X (m, 2), taken right after primitive b, given `cond`
+        and b's points: what :meth:`single` gives after :meth:`extend` by b, without building
+        that conditioning (`factors` are b's).
 
-def _batched_solve(B: np.ndarray, S: np.ndarray) -> np.ndarray:
-    """B^{-1} S for stacks of SPD B (K, M, M); a singular one is solved through a jittered
-    Cholesky factor instead."""
-    try:
-        return np.linalg.solve(B, S)
-    except np.linalg.LinAlgError:
-        out = np.empty_like(S)
-        for k, (b, s) in enumerate(zip(B, S)):
-            L = robust_cholesky(b)
-            out[k] = solve_triangular(L.T, solve_triangular(L, s, lower=True), lower=False)
-        return out
+        With W = L_P^{-1} K(P, X) and C = Σ(X_b, X | P) = K(X_b, X) − V_b^T W, conditioning on
+        X_b as well leaves Σ(X | P, X_b) = K(X, X) − W^T W − C^T B_b^{-1} C.
+        """
+        m, mb = X.shape[0], self.counts[b]
+        W = cond.Linv @ self._kernel(cond.P, X)
+        C = self.pairs[b, :mb, a, :m] - factors.V.T @ W
+        S = self.blocks[a, :m, :m] - W.T @ W - C.T @ spd_solve(factors.B, C)
+        return self._arv(S, S + self.noise_eye[:m, :m])
 
 
-@dataclass(frozen=True)
-class ArvFactors:
-    """Per-primitive pieces of one batch: V = L_P^{-1} K(P, X_k) (K, p, M) and the Schur
-    complements B = Σ(X_k | P) + σ²I (K, M, M)."""
+def spd_cholesky(B: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor of a small SPD matrix by LAPACK directly; jittered if it fails."""
+    L, info = dpotrf(B, lower=1)
+    return L if info == 0 else robust_cholesky(B)
 
-    V: np.ndarray
-    B: np.ndarray
+
+def spd_solve(B: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """B^{-1} S for a small SPD B by LAPACK's posv; through a jittered factor if that fails."""
+    _, x, info = dposv(B, S, lower=1)
+    if info == 0:
+        return x
+    L = robust_cholesky(B)
+    return solve_triangular(L.T, solve_triangular(L, S, lower=True), lower=False)
 
 
 def hotspot_reward(field: np.ndarray, grid: Grid, X: np.ndarray) -> float:

@@ -3,7 +3,7 @@ import pytest
 
 from stmcts.env import (
     CALIBRATED_VARIANCE, ForecastCurrent, Grid, Hotspot, RotatingUniformCurrent, Sensor, VortexCurrent,
-    advance, bilinear, rmse, spawn_streams,
+    Bilinear, advance, bilinear, rmse, spawn_streams,
 )
 
 
@@ -77,3 +77,19 @@ def test_bilinear_exact_on_linear_fields_and_nodes():
     q = np.random.default_rng(1).uniform(-5, 5, (100, 2))
     np.testing.assert_allclose(bilinear(field, g, q), 2 * q[:, 0] - 3 * q[:, 1] + 1, atol=1e-12)
     np.testing.assert_allclose(bilinear(field, g, P), field.ravel(), atol=1e-12)
+
+
+def test_tabulated_bilinear_is_the_same_interpolant():
+    g = Grid(-5, 5, 0.5)
+    rng = np.random.default_rng(2)
+    field = rng.standard_normal(g.shape)  # not linear: exercises the cross term
+    table = Bilinear(field, g)
+    q = rng.uniform(-7, 7, (300, 2))  # some outside the grid: edge clamping
+    q[:4] = [[-5, -5], [5, 5], [5, -5], [0.25, 5]]  # corners and the last row
+    for chunk in np.split(q, 50):
+        assert table.mean(chunk) == pytest.approx(bilinear(field, g, chunk).mean(), rel=1e-12, abs=1e-12)
+    # a bilinear field xy is reproduced exactly between nodes
+    P = g.points()
+    xy = (P[:, 0] * P[:, 1]).reshape(g.shape)
+    pts = rng.uniform(-5, 5, (7, 2))
+    assert Bilinear(xy, g).mean(pts) == pytest.approx(np.mean(pts[:, 0] * pts[:, 1]), abs=1e-12)

@@ -25,6 +25,11 @@ def _sk_cov(X, Xs):
     return cov - SN2 * np.eye(len(Xs))
 
 
+def _sk_K(X):
+    """K(X, X) + σ_n² I from sklearn's kernel."""
+    return (ConstantKernel(SF2, "fixed") * RBF(ELL, "fixed") + WhiteKernel(SN2, "fixed"))(X)
+
+
 def _arv_direct(S):
     """(tr S − tr(S − S (S + σ²I)^{-1} S)) / m, with an explicit inverse."""
     m = len(S)
@@ -55,28 +60,36 @@ def test_tree_arv_along_a_plan_matches_sklearn(data):
     X, y = data
     gp = GaussianProcess(ELL, SF2, SN2, normalize_y=False).fit(X, y)
     lib = PrimitiveLibrary.build()
-    info = PathInformation(gp, lib.points, lib.counts)
+    info = PathInformation(gp, lib)
     pose = np.array([1.0, -2.0, 0.4])
     cond = info.root
     seen = X
     for k in (5, 0, 9):
-        values, factors = info.batch(cond, lib.place_points(pose))
-        for j in range(lib.size):  # every primitive of the batch, not only the one taken
-            ref = _arv_direct(_sk_cov(seen, lib.place_points(pose, j)))
-            assert values[j] == pytest.approx(ref, rel=1e-8)
+        for j in range(lib.size):  # every primitive from here, not only the one taken
+            pts = lib.place_points(pose, j)
+            ref = _arv_direct(_sk_cov(seen, pts))
+            assert info.single(cond, j, pts)[0] == pytest.approx(ref, rel=1e-8)
+            # ... and every primitive right after it, by the Schur shortcut
+            value, factors = info.single(cond, j, pts)
+            after = lib.end_pose(pose, j)
+            for a in (0, 4, 10):
+                nxt = lib.place_points(after, a)
+                ref_after = _arv_direct(_sk_cov(np.vstack([seen, pts]), nxt))
+                assert info.arv_after(cond, factors, j, a, nxt) == pytest.approx(ref_after, rel=1e-8)
         pts = lib.place_points(pose, k)
-        cond = info.extend(cond, factors, k, pts)
+        cond = info.extend(cond, info.single(cond, k, pts)[1], pts)
         seen = np.vstack([seen, pts])
         pose = lib.end_pose(pose, k)
     np.testing.assert_allclose(cond.P, seen)
+    np.testing.assert_allclose(cond.Linv.T @ cond.Linv, np.linalg.inv(_sk_K(seen)), rtol=1e-8, atol=1e-10)
 
 
 def test_tree_arv_without_data_and_units():
     lib = PrimitiveLibrary.build()
     empty = GaussianProcess(ELL, SF2, SN2, normalize_y=False).fit(np.zeros((0, 2)), np.zeros(0))
-    info = PathInformation(empty, lib.points, lib.counts)
+    info = PathInformation(empty, lib)
     pts = lib.place_points(np.zeros(3), 5)
-    value = info.batch(info.root, lib.place_points(np.zeros(3)))[0][5]
+    value = info.single(info.root, 5, pts)[0]
     S = SF2 * np.exp(-0.5 * ((pts[:, None] - pts[None]) ** 2).sum(-1) / ELL**2)
     assert value == pytest.approx(_arv_direct(S), rel=1e-9)
     # ARV carries the units of y²: scaling y by c scales it by c² (normalised hyperparameters)
@@ -142,11 +155,15 @@ def test_tree_arv_is_finite_and_nonnegative_on_degenerate_models(n, dup, scale, 
         X[:] = X[0]
     gp = GaussianProcess(ell, sf2, sn2).fit(X, scale * rng.standard_normal(n))
     lib = PrimitiveLibrary.build()
-    info = PathInformation(gp, lib.points, lib.counts)
+    info = PathInformation(gp, lib)
     cond, pose = info.root, np.array([0.0, 0.0, 0.0])
     for _ in range(depth):  # revisiting the same primitive: information must not be counted twice
-        values, factors = info.batch(cond, lib.place_points(pose))
-        assert np.all(np.isfinite(values)) and np.all(values >= 0)
-        cond = info.extend(cond, factors, 5, lib.place_points(pose, 5))
+        for k in range(lib.size):
+            value, factors = info.single(cond, k, lib.place_points(pose, k))
+            assert np.isfinite(value) and value >= 0
+            after = info.arv_after(cond, factors, k, 5, lib.place_points(lib.end_pose(pose, k), 5))
+            assert np.isfinite(after) and after >= 0
+        pts = lib.place_points(pose, 5)
+        cond = info.extend(cond, info.single(cond, 5, pts)[1], pts)
         assert np.all(np.isfinite(cond.Linv))
     assert np.isfinite(arv(gp, lib.place_points(pose, 5), conditioned_on=cond.P))

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from stmcts.planners import FinalRule, SearchParams, Selection, search
+from stmcts.planners import FinalRule, RandomRollout, SearchParams, Selection, search
 
 PLANNERS = {
     "uct": dict(selection=Selection.ucb1, final=FinalRule.best_mean),
@@ -11,7 +11,7 @@ PLANNERS = {
 }
 
 
-class Bandit:
+class Bandit(RandomRollout):
     """Arm k leads to state k; any action there pays mean[k] + N(0, noise²) per objective and
     ends the episode. Edge rewards in the tree are deterministic (as path rewards are), so the
     noise enters through the one-step rollout, which is what the search must average over."""
@@ -27,7 +27,7 @@ class Bandit:
     def valid(self, state):
         return np.ones(self.n_actions, bool) if state != "end" else np.zeros(self.n_actions, bool)
 
-    def step(self, state, a, need_next):
+    def step(self, state, a):
         if state == "root":
             if self.noise == 0:  # deterministic bandit: pay at once
                 return self.means[a], "end"
@@ -36,7 +36,7 @@ class Bandit:
         return r, "end"
 
 
-class TwoStep:
+class TwoStep(RandomRollout):
     """Depth-2 trap: action 0 pays 0.6 now and nothing after; action 1 pays 0 now, then
     action 0 pays 1.0. The best plan is (1, 0) with return 1.0."""
 
@@ -48,7 +48,7 @@ class TwoStep:
     def valid(self, state):
         return np.ones(2, bool) if len(state) < 2 else np.zeros(2, bool)
 
-    def step(self, state, a, need_next):
+    def step(self, state, a):
         if len(state) == 0:
             r = 0.6 if a == 0 else 0.0
         else:
@@ -100,7 +100,7 @@ def test_depth_two_problem_with_rollouts(planner):
     assert res.action == 1
 
 
-class Scaled:
+class Scaled(RandomRollout):
     def __init__(self, base, scale, shift=0.0):
         self.base, self.scale, self.shift = base, np.asarray(scale, float), shift
         self.n_actions, self.n_objectives = base.n_actions, base.n_objectives
@@ -108,12 +108,12 @@ class Scaled:
     def valid(self, state):
         return self.base.valid(state)
 
-    def step(self, state, a, need_next):
-        r, s = self.base.step(state, a, need_next)
+    def step(self, state, a):
+        r, s = self.base.step(state, a)
         return r * self.scale + self.shift, s
 
 
-class Grid2:
+class Grid2(RandomRollout):
     """Depth-3 tree, 4 actions, two conflicting objectives that depend on the whole path."""
 
     n_actions, n_objectives = 4, 2
@@ -121,7 +121,7 @@ class Grid2:
     def valid(self, state):
         return np.ones(4, bool) if len(state) < 3 else np.zeros(4, bool)
 
-    def step(self, state, a, need_next):
+    def step(self, state, a):
         h = hash(state + (a,)) % 1000 / 1000.0
         return np.array([a / 3.0 + 0.3 * h, 1.0 - a / 3.0 + 0.3 * (1 - h)]), state + (a,)
 
@@ -161,11 +161,11 @@ def test_no_valid_action_budget_of_one_and_zero_time():
 
 def test_time_budget_stops_early():
     class Slow(Grid2):
-        def step(self, state, a, need_next):
+        def step(self, state, a):
             import time
 
             time.sleep(0.002)
-            return super().step(state, a, need_next)
+            return super().step(state, a)
 
     res = search(Slow(), (), SearchParams(iterations=10_000, rollout_depth=1, time_budget_ms=50.0), np.random.default_rng(0))
     assert 1 <= res.iterations < 100

@@ -19,15 +19,15 @@ from typing import Callable
 
 import numpy as np
 
-from stmcts.env import Grid, bilinear
+from stmcts.env import Bilinear, Grid
 from stmcts.gp import GaussianProcess
-from stmcts.planners.search import FinalRule, Problem, SearchParams, SearchResult, Selection, search
+from stmcts.planners.search import FinalRule, Problem, RandomRollout, SearchParams, SearchResult, Selection, search
 from stmcts.predictor import PredictorKind, predict
 from stmcts.primitives import PrimitiveLibrary, inside
 from stmcts.rewards import ArvFactors, Conditioning, PathInformation
 
 __all__ = [
-    "FinalRule", "PathProblem", "Planner", "PlannerKind", "Problem", "RobotState", "SearchParams",
+    "FinalRule", "PathProblem", "Planner", "PlannerKind", "Problem", "RandomRollout", "RobotState", "SearchParams",
     "SearchResult", "Selection", "search",
 ]
 
@@ -40,24 +40,22 @@ class PlannerKind(StrEnum):
 
 @dataclass(frozen=True)
 class RobotState:
-    """A search state: pose (3,), validity (K,) and reward vectors (K, D) of every primitive
-    from here, and what a child needs: the placed points (K, M, 2), the ARV conditioning of
-    this node and the batch factors that extend it."""
+    """A search state: the pose (3,), the placed points (K, M, 2) and validity (K,) of every
+    primitive from here, and the ARV conditioning of this node (its data and path)."""
 
     pose: np.ndarray
-    valid: np.ndarray
-    rewards: np.ndarray
     points: np.ndarray
+    valid: np.ndarray
     cond: Conditioning
-    factors: ArvFactors
 
 
 class PathProblem:
     """The informative-path-planning problem of one decision, for :func:`search`.
 
     Objectives, in order: [hotspot] if a field is given, then ARV (the paper's [f_hotspot, f_ARV]).
-    All K primitives are evaluated together when a state is created (one kernel call, one
-    batched solve), so taking an action in the search is an index look-up.
+    Each primitive is evaluated when the search first takes it from a state, in expansion or in
+    a rollout: a node is expanded about twice on average, so evaluating all K of its primitives
+    at once would mostly be wasted.
     """
 
     def __init__(
@@ -77,18 +75,11 @@ class PathProblem:
         self.condition_on_path = condition_on_path
         self.n_actions = library.size
         self.n_objectives = 2 if field is not None else 1
-        self._weights = info.mask / library.counts[:, None]  # (K, M): mean over real points
+        self._hotspot = Bilinear(field, grid) if field is not None else None
 
     def state_at(self, pose: np.ndarray, cond: Conditioning) -> RobotState:
         pts = self.library.place_points(pose)
-        valid = inside(pts, self.lo, self.hi)
-        arv, factors = self.info.batch(cond, pts)
-        if self.field is None:
-            rewards = arv[:, None]
-        else:
-            hot = np.sum(bilinear(self.field, self.grid, pts) * self._weights, axis=1)  # Eq. (3)
-            rewards = np.column_stack([hot, arv])
-        return RobotState(pose, valid, rewards, pts, cond, factors)
+        return RobotState(pose, pts, inside(pts, self.lo, self.hi), cond)
 
     def root(self, pose: np.ndarray) -> RobotState:
         return self.state_at(np.asarray(pose, dtype=float), self.info.root)
@@ -96,16 +87,58 @@ class PathProblem:
     def valid(self, state: RobotState) -> np.ndarray:
         return state.valid
 
-    def step(self, state: RobotState, action: int, need_next: bool) -> tuple[np.ndarray, RobotState | None]:
-        r = state.rewards[action]
-        if not need_next:
-            return r, None
+    def rewards(self, state: RobotState, k: int) -> tuple[tuple[float, ...], ArvFactors]:
+        """Reward vector of primitive k from state, and its ARV factors."""
+        X = state.points[k, : self.library.counts[k]]
+        value, factors = self.info.single(state.cond, k, X)
+        return self._vector(X, value), factors
+
+    def _vector(self, X: np.ndarray, arv: float) -> tuple[float, ...]:
+        if self._hotspot is None:
+            return (arv,)
+        return (self._hotspot.mean(X), arv)  # Eq. (3)
+
+    def step(self, state: RobotState, action: int) -> tuple[tuple[float, ...], RobotState]:
+        r, factors = self.rewards(state, action)
+        cond = self.info.root
         if self.condition_on_path:
-            X = state.points[action, : self.library.counts[action]]
-            cond = self.info.extend(state.cond, state.factors, action, X)
-        else:
-            cond = self.info.root
+            cond = self.info.extend(state.cond, factors, state.points[action, : self.library.counts[action]])
         return r, self.state_at(self.library.end_pose(state.pose, action), cond)
+
+    def rollout(self, state: RobotState, depth: int, rng: np.random.Generator) -> list[float]:
+        """:class:`RandomRollout`'s rollout, with the same draws and rewards, minus the states.
+
+        A rollout takes one primitive per step, so only that one is placed and evaluated. Its
+        last step needs no conditioning of its own either: the ARV of primitive a right after
+        primitive b comes from b's factors by one Schur complement (:meth:`arv_after`).
+        """
+        counts, info = self.library.counts, self.info
+        G = [0.0] * self.n_objectives
+        pose, cond, valid, points = state.pose, state.cond, state.valid, state.points
+        b, X_b, factors = -1, None, None  # the last primitive taken, its points and factors
+        for j in range(depth):
+            acts = np.flatnonzero(valid)
+            if acts.size == 0:
+                break
+            a = int(acts[rng.integers(acts.size)])
+            X = points[a, : counts[a]]
+            if not self.condition_on_path:
+                value = info.single(cond, a, X)[0]
+            elif j == 0:
+                value, factors = info.single(cond, a, X)
+            elif j + 1 == depth:
+                value = info.arv_after(cond, factors, b, a, X)
+            else:
+                cond = info.extend(cond, factors, X_b)
+                value, factors = info.single(cond, a, X)
+            for i, v in enumerate(self._vector(X, value)):
+                G[i] += v
+            b, X_b = a, X
+            if j + 1 < depth:
+                pose = self.library.end_pose(pose, a)
+                points = self.library.place_points(pose)
+                valid = inside(points, self.lo, self.hi)
+        return G
 
 
 def lookahead_steps(lookahead: str | int, action_index: int) -> int:
@@ -148,7 +181,7 @@ class Planner:
         return predict(estimate, self.forecast_on_grid, t, tau, self.grid, self.predictor)
 
     def problem(self, gp: GaussianProcess, t: int, action_index: int) -> PathProblem:
-        info = PathInformation(gp, self.library.points, self.library.counts)
+        info = PathInformation(gp, self.library)
         field = self.hotspot_field(gp, t, action_index)
         return PathProblem(self.library, self.bounds, info, field, self.grid, self.condition_on_path)
 

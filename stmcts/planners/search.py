@@ -13,6 +13,7 @@ multiplying an objective by a positive constant (or adding one); a test checks i
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from dataclasses import dataclass
@@ -21,7 +22,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from stmcts.pareto import pareto_front
+from stmcts.pareto import pareto_front, pareto_front_small
+
+
+_LOG2 = math.log(2)
 
 
 class Selection(StrEnum):
@@ -44,9 +48,33 @@ class Problem(Protocol):
     def valid(self, state: Any) -> np.ndarray:
         """(n_actions,) bool: the actions allowed in state."""
 
-    def step(self, state: Any, action: int, need_next: bool) -> tuple[np.ndarray, Any]:
-        """Reward vector (n_objectives,) of taking action in state, and the next state
-        (may be None when need_next is False)."""
+    def step(self, state: Any, action: int) -> tuple[np.ndarray, Any]:
+        """Reward vector (n_objectives,) of taking action in state, and the next state."""
+
+    def rollout(self, state: Any, depth: int, rng: np.random.Generator) -> np.ndarray:
+        """Return (n_objectives,) of up to `depth` uniformly random valid actions from state
+        (see :class:`RandomRollout`)."""
+
+
+class RandomRollout:
+    """The default policy (Sec. IV-D) from ``valid`` and ``step``: up to `depth` actions, each
+    drawn uniformly from the valid ones with ``rng.integers``, their rewards summed in order.
+
+    A problem can override ``rollout`` with a cheaper equivalent, but to keep runs comparable it
+    must draw from `rng` in exactly this way.
+    """
+
+    n_objectives: int
+
+    def rollout(self, state: Any, depth: int, rng: np.random.Generator) -> np.ndarray:
+        G = np.zeros(self.n_objectives)
+        for _ in range(depth):
+            acts = np.flatnonzero(self.valid(state))
+            if acts.size == 0:
+                break
+            r, state = self.step(state, int(acts[rng.integers(acts.size)]))
+            G += r
+        return G
 
 
 @dataclass(frozen=True)
@@ -81,81 +109,124 @@ class SearchResult:
 
 
 class _Tree:
-    def __init__(self, capacity: int, n_actions: int, n_objectives: int):
-        self.parent = np.full(capacity, -1, dtype=np.intp)
-        self.depth = np.zeros(capacity, dtype=np.intp)
-        self.visits = np.zeros(capacity, dtype=np.int64)
-        self.returns = np.zeros((capacity, n_objectives))  # cumulative return vectors r_k
-        self.edge_reward = np.zeros((capacity, n_objectives))
-        self.children = np.full((capacity, n_actions), -1, dtype=np.intp)
-        self.untried: list[list[int]] = []  # valid actions not yet expanded, per node
-        self.has_valid = np.zeros(capacity, dtype=bool)
+    """Node statistics in plain Python lists: with ~10 children a node, list and float
+    arithmetic beats numpy's per-call overhead by far, and gives the same IEEE results."""
+
+    def __init__(self, n_actions: int, n_objectives: int, max_depth: int):
+        self.n_actions, self.n_objectives = n_actions, n_objectives
+        self.parent: list[int] = []
+        self.depth: list[int] = []
+        self.visits: list[int] = []
+        self.returns: list[list[float]] = []  # cumulative return vectors r_k
+        self.edge_reward: list[list[float]] = []
+        self.children: list[list[int]] = []  # child id per action, -1 if not expanded
+        self.kids: list[list[int]] = []  # the expanded children, in action order
+        self.action: list[int] = []  # the action that led to each node
+        self.untried: list[list[int]] = []  # valid actions not yet expanded, pop() is random
+        self.has_valid: list[bool] = []
         self.states: list[Any] = []
-        self.size = 0
+        # Running min and max of the returns backed up at each depth, per objective.
+        self.lo = [[math.inf] * n_objectives for _ in range(max_depth + 1)]
+        self.hi = [[-math.inf] * n_objectives for _ in range(max_depth + 1)]
+
+    @property
+    def size(self) -> int:
+        return len(self.parent)
 
     def add(self, parent: int, state: Any, valid: np.ndarray, rng: np.random.Generator) -> int:
-        i = self.size
-        self.size += 1
-        self.parent[i] = parent
-        self.depth[i] = self.depth[parent] + 1 if parent >= 0 else 0
+        i = len(self.parent)
+        self.parent.append(parent)
+        self.depth.append(self.depth[parent] + 1 if parent >= 0 else 0)
+        self.visits.append(0)
+        self.returns.append([0.0] * self.n_objectives)
+        self.edge_reward.append([0.0] * self.n_objectives)
+        self.children.append([-1] * self.n_actions)
+        self.kids.append([])
+        self.action.append(-1)
         acts = np.flatnonzero(valid)
-        self.has_valid[i] = acts.size > 0
-        self.untried.append(list(rng.permutation(acts)))  # pop() then picks uniformly at random
+        self.has_valid.append(acts.size > 0)
+        self.untried.append(rng.permutation(acts).tolist())
         self.states.append(state)
         return i
 
-
-class _Normaliser:
-    """Running per-depth, per-objective min/max of backed-up returns."""
-
-    def __init__(self, max_depth: int, n_objectives: int):
-        self.lo = np.full((max_depth + 1, n_objectives), np.inf)
-        self.hi = np.full((max_depth + 1, n_objectives), -np.inf)
-
-    def update(self, depth: int, G: np.ndarray) -> None:
-        np.minimum(self.lo[depth], G, out=self.lo[depth])
-        np.maximum(self.hi[depth], G, out=self.hi[depth])
-
-    def __call__(self, depth: int, means: np.ndarray) -> np.ndarray:
+    def normalised_means(self, kids: list[int], depth: int) -> list[list[float]]:
+        """Mean returns of kids, each objective mapped to [0, 1] by the min and max of the
+        returns seen at their depth (0 while that span is still empty)."""
         lo, hi = self.lo[depth], self.hi[depth]
-        span = hi - lo
-        safe = np.where(span > 0, span, 1.0)
-        return np.where(span > 0, (means - lo) / safe, 0.0)
+        spans = [h - l for l, h in zip(lo, hi)]
+        out = []
+        for c in kids:
+            n = float(self.visits[c])
+            out.append([(r / n - l) / s if s > 0 else 0.0 for r, l, s in zip(self.returns[c], lo, spans)])
+        return out
+
+    def backup(self, node: int, G: list[float]) -> None:
+        """Each node up to the root adds one visit and the return from its own edge down."""
+        while node > 0:
+            G = [g + e for g, e in zip(G, self.edge_reward[node])]
+            ret = self.returns[node]
+            lo, hi = self.lo[self.depth[node]], self.hi[self.depth[node]]
+            for i, g in enumerate(G):
+                ret[i] += g
+                if g < lo[i]:
+                    lo[i] = g
+                if g > hi[i]:
+                    hi[i] = g
+            self.visits[node] += 1
+            node = self.parent[node]
+        self.visits[0] += 1
 
 
-def _select_child(tree: _Tree, node: int, norm: _Normaliser, params: SearchParams, rng: np.random.Generator) -> int:
-    kids = tree.children[node]
-    kids = kids[kids >= 0]
-    n_k = tree.visits[kids].astype(float)
-    means = norm(tree.depth[node] + 1, tree.returns[kids] / n_k[:, None])
-    ln_n = math.log(max(float(tree.visits[node]), 1.0))
+def _pick(rng: np.random.Generator, best: list[int]) -> int:
+    """Uniform among ties; no draw when there is only one."""
+    return best[int(rng.integers(len(best)))] if len(best) > 1 else best[0]
+
+
+def _select_child(tree: _Tree, node: int, params: SearchParams, rng: np.random.Generator) -> int:
+    kids = tree.kids[node]
+    d = tree.depth[node] + 1
+    lo, hi, visits, returns = tree.lo[d], tree.hi[d], tree.visits, tree.returns
+    ln_n = math.log(max(float(visits[node]), 1.0))
     if params.selection is Selection.ucb1:
-        u = means[:, 0] + params.exploration * np.sqrt(2.0 * ln_n / n_k)
-        best = np.flatnonzero(u == u.max())
+        c, l0, s0 = params.exploration, lo[0], hi[0] - lo[0]
+        u = [((returns[k][0] / visits[k] - l0) / s0 if s0 > 0 else 0.0) + c * math.sqrt(2.0 * ln_n / visits[k]) for k in kids]
+        top = max(u)
+        best = [i for i, v in enumerate(u) if v == top]
+    elif tree.n_objectives == 2:  # the Pareto planners' case, unrolled
+        num = 4.0 * ln_n + _LOG2
+        l0, l1, s0, s1 = lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1]
+        U = []
+        for k in kids:
+            n, r = visits[k], returns[k]
+            b = math.sqrt(num / (2.0 * n))  # Eq. (5)
+            U.append((((r[0] / n - l0) / s0 if s0 > 0 else 0.0) + b, ((r[1] / n - l1) / s1 if s1 > 0 else 0.0) + b))
+        best = pareto_front_small(U)
     else:
-        D = means.shape[1]
-        U = means + np.sqrt((4.0 * ln_n + math.log(D)) / (2.0 * n_k))[:, None]  # Eq. (5)
-        best = pareto_front(U)
-    return int(kids[best[rng.integers(best.size)] if best.size > 1 else best[0]])
+        num = 4.0 * ln_n + math.log(tree.n_objectives)
+        U = []
+        for m, k in zip(tree.normalised_means(kids, d), kids):
+            b = math.sqrt(num / (2.0 * visits[k]))
+            U.append([v + b for v in m])
+        best = pareto_front_small(U)
+    return kids[_pick(rng, best)]
 
 
-def _final_action(tree: _Tree, norm: _Normaliser, params: SearchParams, rng: np.random.Generator) -> tuple[int, int]:
-    kids = tree.children[0]
-    acts = np.flatnonzero(kids >= 0)
-    if acts.size == 0:
+def _final_action(tree: _Tree, params: SearchParams, rng: np.random.Generator) -> tuple[int, int]:
+    acts = [a for a, c in enumerate(tree.children[0]) if c >= 0]
+    if not acts:
         return -1, 0
-    nodes = kids[acts]
-    means = tree.returns[nodes] / tree.visits[nodes][:, None]
+    nodes = [tree.children[0][a] for a in acts]
+    means = np.array(tree.returns)[nodes] / np.array(tree.visits)[nodes][:, None]
     front = pareto_front(means)
     if params.final is FinalRule.pareto_front:
         best = front
     elif params.final is FinalRule.most_visited:
-        v = tree.visits[nodes]
+        v = np.array(tree.visits)[nodes]
         best = np.flatnonzero(v == v.max())
     else:
-        score = norm(1, means).sum(axis=1) if means.shape[1] > 1 else means[:, 0]
+        score = np.array(tree.normalised_means(nodes, 1)).sum(axis=1) if means.shape[1] > 1 else means[:, 0]
         best = np.flatnonzero(score == score.max())
-    return int(acts[best[rng.integers(best.size)]]), int(front.size)
+    return acts[int(best[rng.integers(best.size)])], int(front.size)
 
 
 def search(problem: Problem, root_state: Any, params: SearchParams, rng: np.random.Generator) -> SearchResult:
@@ -166,57 +237,43 @@ def search(problem: Problem, root_state: Any, params: SearchParams, rng: np.rand
     action whenever the root has one.
     """
     D, K = problem.n_objectives, problem.n_actions
-    tree = _Tree(params.iterations + 1, K, D)
+    tree = _Tree(K, D, params.iterations + 1 + params.rollout_depth)
     tree.add(-1, root_state, problem.valid(root_state), rng)
-    norm = _Normaliser(params.iterations + 1 + params.rollout_depth, D)
     deadline = None
     if params.time_budget_ms is not None:
         deadline = time.perf_counter() + params.time_budget_ms / 1000.0
     done = 0
     max_depth = 0
-    zero = np.zeros(D)
     while done < params.iterations:
         if deadline is not None and done > 0 and time.perf_counter() >= deadline:
             break
         # 1. Selection: descend through fully expanded nodes.
         node = 0
         while not tree.untried[node] and tree.has_valid[node]:
-            node = _select_child(tree, node, norm, params, rng)
+            node = _select_child(tree, node, params, rng)
         # 2. Expansion: a random untried valid action.
         if tree.untried[node]:
-            a = int(tree.untried[node].pop())
-            r, state = problem.step(tree.states[node], a, need_next=True)
+            a = tree.untried[node].pop()
+            r, state = problem.step(tree.states[node], a)
             child = tree.add(node, state, problem.valid(state), rng)
-            tree.children[node, a] = child
-            tree.edge_reward[child] = r
+            tree.children[node][a] = child
+            tree.action[child] = a
+            bisect.insort(tree.kids[node], child, key=tree.action.__getitem__)
+            tree.edge_reward[child] = [float(v) for v in r]
             node = child
-        max_depth = max(max_depth, int(tree.depth[node]))
+        max_depth = max(max_depth, tree.depth[node])
         # 3. Simulation: rollout_depth random valid actions from the new node.
-        G = zero.copy()
-        state = tree.states[node]
-        for j in range(params.rollout_depth):
-            acts = np.flatnonzero(problem.valid(state))
-            if acts.size == 0:
-                break
-            a = int(acts[rng.integers(acts.size)])
-            r, state = problem.step(state, a, need_next=j + 1 < params.rollout_depth)
-            G += r
-        # 4. Backpropagation: each node adds one visit and the return from its own edge down.
-        while node > 0:
-            G = G + tree.edge_reward[node]
-            tree.returns[node] += G
-            tree.visits[node] += 1
-            norm.update(int(tree.depth[node]), G)
-            node = int(tree.parent[node])
-        tree.visits[0] += 1
+        G = problem.rollout(tree.states[node], params.rollout_depth, rng)
+        # 4. Backpropagation.
+        tree.backup(node, [float(g) for g in G])
         done += 1
-    action, front_size = _final_action(tree, norm, params, rng)
-    kids = tree.children[0]
+    action, front_size = _final_action(tree, params, rng)
     child_means = np.full((K, D), np.nan)
     child_visits = np.zeros(K, dtype=np.int64)
-    have = kids >= 0
-    child_visits[have] = tree.visits[kids[have]]
-    child_means[have] = tree.returns[kids[have]] / child_visits[have][:, None]
     child_rewards = np.full((K, D), np.nan)
-    child_rewards[have] = tree.edge_reward[kids[have]]
+    for a, c in enumerate(tree.children[0]):
+        if c >= 0:
+            child_visits[a] = tree.visits[c]
+            child_means[a] = np.array(tree.returns[c]) / tree.visits[c]
+            child_rewards[a] = tree.edge_reward[c]
     return SearchResult(action, front_size, done, tree.size, max_depth, child_means, child_visits, child_rewards)
