@@ -242,6 +242,17 @@ class GaussianProcess:
         Xs = np.asarray(Xs, dtype=float).reshape(-1, 2)
         return self.kernel(Xs, self.X_) @ self.alpha_ * self.y_scale_ + self.y_mean_
 
+    def predict_mean_grid(self, axis: np.ndarray) -> np.ndarray:
+        """:meth:`predict_mean` on the square grid axis × axis, as (ny, nx) [y outer].
+
+        The SE kernel factorises over the coordinates, k = σ_f² e_x e_y, so the n·N² kernel
+        evaluations become 2·n·N and one (N, n) @ (n, N) product.
+        """
+        c = -0.5 / (self.lengthscale * self.lengthscale)
+        Ex = np.exp(c * (axis[:, None] - self.X_[:, 0]) ** 2)  # (nx, n)
+        Ey = np.exp(c * (axis[:, None] - self.X_[:, 1]) ** 2)  # (ny, n)
+        return (Ey * (self.signal_var * self.y_scale_ * self.alpha_)) @ Ex.T + self.y_mean_
+
     def predict(self, Xs: np.ndarray, full_cov: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Posterior of latent f at Xs (m, 2): mean (m,) and variance (m,) or covariance (m, m).
 

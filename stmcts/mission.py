@@ -153,7 +153,7 @@ def run_mission(
                 )
             )
             log.samples.extend(dict(step=t, action=s, x=float(a), y=float(b), value=float(v)) for (a, b), v in zip(X, y))
-        estimate = gp.predict_mean(grid_pts)
+        estimate = gp.predict_mean_grid(grid.axis).ravel()
         truth = hotspot(grid_pts, mean)
         log.metrics.append(
             dict(

@@ -46,8 +46,8 @@ def median_shift(field: np.ndarray, velocity: np.ndarray, grid: Grid) -> np.ndar
         ii, jj = i0 + di, j0 + dj
         ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
         flat = jj[ok] * nx + ii[ok]
-        np.add.at(acc, flat, w[ok] * vals[ok])
-        np.add.at(wsum, flat, w[ok])
+        acc += np.bincount(flat, w[ok] * vals[ok], minlength=field.size)
+        wsum += np.bincount(flat, w[ok], minlength=field.size)
     acc, wsum = acc.reshape(field.shape), wsum.reshape(field.shape)
     # Normalised splatting; a cell covered by less than a quarter of a source cell stays background.
     covered = wsum > 0.25

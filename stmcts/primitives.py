@@ -7,7 +7,9 @@ precompute each primitive's own kernel block once.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -71,22 +73,40 @@ class PrimitiveLibrary:
         return cls(tuple(paths), points, counts, ends)
 
     # -------------------------------------------------------------------------------------------
+    @cached_property
+    def _complex(self) -> np.ndarray:
+        """(K, M) sample points as x + iy."""
+        return self.points[..., 0] + 1j * self.points[..., 1]
+
+    @cached_property
+    def reach(self) -> float:
+        """Largest distance [m] of any sample point from the primitives' start."""
+        return float(np.max(np.hypot(self.points[..., 0], self.points[..., 1])))
+
     def place_points(self, pose: np.ndarray, k: int | None = None) -> np.ndarray:
         """World sample points of primitive k at pose: (counts[k], 2); of all: (K, M, 2)."""
         x, y, th = pose
-        c, s = np.cos(th), np.sin(th)
-        R = np.array([[c, s], [-s, c]])  # row vectors: p_world = p_local @ R + t
+        # as complex numbers, placing is one product and one sum: z_world = z_local e^{iθ} + t
+        turn, shift = complex(math.cos(th), math.sin(th)), complex(x, y)
         if k is None:
-            return self.points @ R + (x, y)
-        return self.points[k, : self.counts[k]] @ R + (x, y)
+            z = self._complex * turn + shift
+            return z.view(np.float64).reshape(self.points.shape)
+        z = self._complex[k, : self.counts[k]] * turn + shift
+        return z.view(np.float64).reshape(-1, 2)
 
     def end_pose(self, pose: np.ndarray, k: int) -> np.ndarray:
         """(3,) pose after executing primitive k from pose, heading wrapped to (−π, π]."""
         x, y, th = pose
         dx, dy, dth = self.ends[k]
-        c, s = np.cos(th), np.sin(th)
-        h = (th + dth + np.pi) % (2 * np.pi) - np.pi
+        c, s = math.cos(th), math.sin(th)
+        h = (th + dth + math.pi) % (2 * math.pi) - math.pi
         return np.array([x + c * dx - s * dy, y + s * dx + c * dy, h])
+
+    def all_inside(self, pose: np.ndarray, lo: float, hi: float) -> bool:
+        """True if every primitive from pose certainly stays inside [lo, hi]² (pose at least
+        :attr:`reach` from every edge); False means: check with :meth:`valid`."""
+        r = self.reach
+        return lo + r <= pose[0] <= hi - r and lo + r <= pose[1] <= hi - r
 
     def valid(self, pose: np.ndarray, lo: float, hi: float) -> np.ndarray:
         """(K,) bool: primitives whose every sample point stays inside [lo, hi]²."""

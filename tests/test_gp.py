@@ -44,6 +44,22 @@ def test_predictions_match_sklearn(normalize):
     assert gp.log_marginal_likelihood() == pytest.approx(sk.log_marginal_likelihood_value_, rel=1e-8)
 
 
+@pytest.mark.parametrize("center", [False, True])
+def test_grid_mean_matches_sklearn(center):
+    X, y = _data(40)
+    y = y + 3.0  # a non-zero mean, so that centring matters
+    gp = GaussianProcess(6.0, 1.3, 0.02, center_y=center).fit(X, y)
+    axis = np.linspace(-30, 30, 41)
+    gx, gy = np.meshgrid(axis, axis)  # row-major, y outer
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    scale = np.std(y) if center else np.sqrt(np.mean(y**2))
+    sk = GaussianProcessRegressor(ConstantKernel(1.3 * scale**2, "fixed") * RBF(6.0, "fixed")
+                                  + WhiteKernel(0.02 * scale**2, "fixed"), optimizer=None, alpha=0.0)
+    sk.fit(X, y - (np.mean(y) if center else 0.0))
+    ref = sk.predict(pts) + (np.mean(y) if center else 0.0)
+    np.testing.assert_allclose(gp.predict_mean_grid(axis).ravel(), ref, rtol=1e-9, atol=1e-12)
+
+
 def test_lml_and_gradient_match_sklearn_and_finite_differences():
     X, y = _data(30, seed=2)
     gp = GaussianProcess(4.0, 0.7, 0.05, normalize_y=False).fit(X, y)

@@ -60,6 +60,25 @@ def test_validity_keeps_the_robot_inside_the_field():
         assert np.all(np.abs(lib.place_points(edge, k)) <= 75)
 
 
+def test_all_inside_is_a_sufficient_condition_and_tight():
+    lib = PrimitiveLibrary.build()
+    rng = np.random.default_rng(0)
+    poses = np.column_stack([rng.uniform(-80, 80, (4000, 2)), rng.uniform(-math.pi, math.pi, 4000)])
+    hits = 0
+    for pose in poses:
+        if lib.all_inside(pose, -75, 75):
+            hits += 1
+            assert lib.valid(pose, -75, 75).all()
+    assert hits > 3000
+    # at exactly `reach` from the edge, some heading puts the farthest point on the edge
+    r = lib.reach
+    k, m = np.unravel_index(np.argmax(np.hypot(lib.points[..., 0], lib.points[..., 1])), lib.counts.shape + (lib.points.shape[1],))
+    bearing = math.atan2(lib.points[k, m, 1], lib.points[k, m, 0])
+    pose = np.array([75 - r, 0.0, -bearing])  # the farthest point straight east
+    assert lib.all_inside(pose, -75, 75)
+    assert lib.place_points(pose, k)[:, 0].max() == pytest.approx(75.0, abs=1e-9)
+
+
 @pytest.mark.parametrize("count,divisions", [(0, 16), (16, 16)])
 def test_bad_counts_are_rejected(count, divisions):
     with pytest.raises(ValueError, match="primitives.count"):

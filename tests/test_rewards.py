@@ -167,3 +167,26 @@ def test_tree_arv_is_finite_and_nonnegative_on_degenerate_models(n, dup, scale, 
         cond = info.extend(cond, info.single(cond, 5, pts)[1], pts)
         assert np.all(np.isfinite(cond.Linv))
     assert np.isfinite(arv(gp, lib.place_points(pose, 5), conditioned_on=cond.P))
+
+
+@pytest.mark.parametrize("condition_on_path", [True, False])
+@pytest.mark.parametrize("pose", [(1.0, -2.0, 0.4), (73.5, 10.0, 0.3)])  # inside; at the east edge
+def test_lean_rollout_equals_the_generic_one(data, condition_on_path, pose):
+    """PathProblem.rollout (one primitive a step, Schur complement at the end) gives the same
+    draws and returns as RandomRollout's, which builds and evaluates every state."""
+    from stmcts.planners import PathProblem, RandomRollout
+
+    X, y = data
+    gp = GaussianProcess(ELL, SF2, SN2).fit(X, y)
+    lib = PrimitiveLibrary.build()
+    g = Grid(-75, 75, 1.0)
+    field = Hotspot(30.0)(g.points(), np.zeros(2)).reshape(g.shape)
+    prob = PathProblem(lib, (-75.0, 75.0), PathInformation(gp, lib), field, g, condition_on_path)
+    root = prob.root(np.array(pose))
+    for depth in (1, 2, 3):
+        for seed in range(5):
+            r1, r2 = np.random.default_rng(seed), np.random.default_rng(seed)
+            lean = prob.rollout(root, depth, r1)
+            generic = RandomRollout.rollout(prob, root, depth, r2)
+            np.testing.assert_allclose(lean, generic, rtol=1e-10, atol=1e-300)
+            assert r1.integers(1 << 30) == r2.integers(1 << 30)  # the same number of draws

@@ -40,13 +40,21 @@ class PlannerKind(StrEnum):
 
 @dataclass(frozen=True)
 class RobotState:
-    """A search state: the pose (3,), the placed points (K, M, 2) and validity (K,) of every
-    primitive from here, and the ARV conditioning of this node (its data and path)."""
+    """A search state: the pose (3,), the validity (K,) of every primitive from here, and the
+    ARV conditioning of this node (its data and path). ``points`` (K, M, 2) holds the placed
+    primitives when validity needed them (near the field's edge); elsewhere each primitive is
+    placed when it is taken."""
 
     pose: np.ndarray
-    points: np.ndarray
     valid: np.ndarray
     cond: Conditioning
+    points: np.ndarray | None = None
+
+    def placed(self, library: PrimitiveLibrary, k: int) -> np.ndarray:
+        """World points (counts[k], 2) of primitive k from this state."""
+        if self.points is None:
+            return library.place_points(self.pose, k)
+        return self.points[k, : library.counts[k]]
 
 
 class PathProblem:
@@ -76,10 +84,13 @@ class PathProblem:
         self.n_actions = library.size
         self.n_objectives = 2 if field is not None else 1
         self._hotspot = Bilinear(field, grid) if field is not None else None
+        self._all_valid = np.ones(library.size, dtype=bool)
 
     def state_at(self, pose: np.ndarray, cond: Conditioning) -> RobotState:
+        if self.library.all_inside(pose, self.lo, self.hi):
+            return RobotState(pose, self._all_valid, cond)
         pts = self.library.place_points(pose)
-        return RobotState(pose, pts, inside(pts, self.lo, self.hi), cond)
+        return RobotState(pose, inside(pts, self.lo, self.hi), cond, pts)
 
     def root(self, pose: np.ndarray) -> RobotState:
         return self.state_at(np.asarray(pose, dtype=float), self.info.root)
@@ -87,11 +98,11 @@ class PathProblem:
     def valid(self, state: RobotState) -> np.ndarray:
         return state.valid
 
-    def rewards(self, state: RobotState, k: int) -> tuple[tuple[float, ...], ArvFactors]:
-        """Reward vector of primitive k from state, and its ARV factors."""
-        X = state.points[k, : self.library.counts[k]]
+    def rewards(self, state: RobotState, k: int) -> tuple[tuple[float, ...], ArvFactors, np.ndarray]:
+        """Reward vector of primitive k from state, its ARV factors and its points."""
+        X = state.placed(self.library, k)
         value, factors = self.info.single(state.cond, k, X)
-        return self._vector(X, value), factors
+        return self._vector(X, value), factors, X
 
     def _vector(self, X: np.ndarray, arv: float) -> tuple[float, ...]:
         if self._hotspot is None:
@@ -99,10 +110,8 @@ class PathProblem:
         return (self._hotspot.mean(X), arv)  # Eq. (3)
 
     def step(self, state: RobotState, action: int) -> tuple[tuple[float, ...], RobotState]:
-        r, factors = self.rewards(state, action)
-        cond = self.info.root
-        if self.condition_on_path:
-            cond = self.info.extend(state.cond, factors, state.points[action, : self.library.counts[action]])
+        r, factors, X = self.rewards(state, action)
+        cond = self.info.extend(state.cond, factors, X) if self.condition_on_path else self.info.root
         return r, self.state_at(self.library.end_pose(state.pose, action), cond)
 
     def rollout(self, state: RobotState, depth: int, rng: np.random.Generator) -> list[float]:
@@ -112,16 +121,16 @@ class PathProblem:
         last step needs no conditioning of its own either: the ARV of primitive a right after
         primitive b comes from b's factors by one Schur complement (:meth:`arv_after`).
         """
-        counts, info = self.library.counts, self.info
+        info = self.info
         G = [0.0] * self.n_objectives
-        pose, cond, valid, points = state.pose, state.cond, state.valid, state.points
+        cond = state.cond
         b, X_b, factors = -1, None, None  # the last primitive taken, its points and factors
         for j in range(depth):
-            acts = np.flatnonzero(valid)
+            acts = np.flatnonzero(state.valid)
             if acts.size == 0:
                 break
             a = int(acts[rng.integers(acts.size)])
-            X = points[a, : counts[a]]
+            X = state.placed(self.library, a)
             if not self.condition_on_path:
                 value = info.single(cond, a, X)[0]
             elif j == 0:
@@ -135,9 +144,7 @@ class PathProblem:
                 G[i] += v
             b, X_b = a, X
             if j + 1 < depth:
-                pose = self.library.end_pose(pose, a)
-                points = self.library.place_points(pose)
-                valid = inside(points, self.lo, self.hi)
+                state = self.state_at(self.library.end_pose(state.pose, a), cond)
         return G
 
 
@@ -170,7 +177,7 @@ class Planner:
         estimate predicted τ steps ahead with the forecast current (MPTS)."""
         if self.kind is PlannerKind.uct:
             return None
-        estimate = gp.predict_mean(self._grid_points).reshape(self.grid.shape)
+        estimate = gp.predict_mean_grid(self.grid.axis)
         if self.kind is PlannerKind.pareto:
             return estimate
         tau = lookahead_steps(self.lookahead, action_index)
