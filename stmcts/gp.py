@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import solve_triangular
-from scipy.linalg.lapack import dpotri
+from scipy.linalg.lapack import dpotrf, dpotri, dpotrs
 
 _LOG_2PI = np.log(2.0 * np.pi)
 # Relative jitters tried in turn when a Cholesky factorisation fails (times the mean diagonal).
@@ -116,7 +116,6 @@ class GaussianProcess:
         self.L_ = np.zeros((0, 0))
         self.alpha_ = np.zeros(0)
         self.optimizer_ok_ = True
-        self._D2: np.ndarray | None = None  # squared distances of X_, cached during a fit
 
     # ---------------------------------------------------------------------------------------
     @property
@@ -179,7 +178,7 @@ class GaussianProcess:
         n = self.n
         if n == 0:
             return (0.0, np.zeros(3)) if eval_gradient else 0.0
-        D2 = self._D2 if self._D2 is not None else sq_dist(self.X_, self.X_)
+        D2 = sq_dist(self.X_, self.X_)
         Kf = sf2 * np.exp(D2 * (-0.5 / (ell * ell)))
         K = Kf.copy()
         K[np.diag_indices_from(K)] += sn2
@@ -208,6 +207,42 @@ class GaussianProcess:
         )
         return float(lml), grad
 
+    def _objective(self, theta: np.ndarray, D2: np.ndarray) -> tuple[float, np.ndarray]:
+        """The LML and its gradient in log θ, as :meth:`log_marginal_likelihood`, for the
+        optimiser: LAPACK called directly, no jitter (a failed factorisation is −∞), and the
+        gradient in O(n²) passes besides the inverse.
+
+        With α = K^{-1} y and K = K_f + σ_n² I:
+        d/dlog σ_f² = ½ (α^T K_f α − tr(K^{-1} K_f)) = ½ (α^T y − σ_n² α^T α − n + σ_n² tr K^{-1}),
+        d/dlog σ_n² = ½ σ_n² (α^T α − tr K^{-1}),
+        d/dlog l = ½ (α^T M α − sum(K^{-1} ∘ M)), M = K_f ∘ D² / l².
+        """
+        sf2, ell, sn2 = np.exp(theta)
+        n = D2.shape[0]
+        Kf = np.exp(D2 * (-0.5 / (ell * ell)))
+        Kf *= sf2
+        K = Kf.copy()
+        K.flat[:: n + 1] += sn2
+        # K = U^T U; K.T is the same symmetric matrix in Fortran order, so LAPACK works in place
+        U, info = dpotrf(K.T, lower=0, overwrite_a=1)
+        if info != 0:
+            return -np.inf, np.zeros(3)
+        alpha, _ = dpotrs(U, self.y_, lower=0)
+        lml = -0.5 * float(self.y_ @ alpha) - float(np.sum(np.log(np.diag(U)))) - 0.5 * n * _LOG_2PI
+        Ki, info = dpotri(U, lower=0, overwrite_c=1)  # K^{-1}: upper triangle, zeros below
+        if info != 0:
+            return -np.inf, np.zeros(3)
+        tr_ki, a_a, a_y = float(np.trace(Ki)), float(alpha @ alpha), float(alpha @ self.y_)
+        Kf *= D2  # K_f ∘ D², whose diagonal is 0: sum(K^{-1} ∘ M) is twice the upper triangle's
+        grad = np.array(
+            [
+                0.5 * (a_y - sn2 * a_a - n + sn2 * tr_ki),
+                0.5 * (float(alpha @ (Kf @ alpha)) - 2.0 * float(np.vdot(Ki, Kf))) / (ell * ell),
+                0.5 * sn2 * (a_a - tr_ki),
+            ]
+        )
+        return lml, grad
+
     def _optimize(self) -> None:
         """Maximise the LML over log θ by L-BFGS-B from the current θ (warm start).
 
@@ -217,22 +252,20 @@ class GaussianProcess:
 
         bounds = self.bounds.log_array()
         theta0 = np.clip(self.theta, bounds[:, 0], bounds[:, 1])
-        lml0 = self.log_marginal_likelihood(theta0)
+        D2 = sq_dist(self.X_, self.X_)  # X is fixed while θ moves
+        lml0 = self._objective(theta0, D2)[0]
 
         def objective(th: np.ndarray) -> tuple[float, np.ndarray]:
-            lml, grad = self.log_marginal_likelihood(th, eval_gradient=True)
+            lml, grad = self._objective(th, D2)
             if not np.isfinite(lml):
                 return 1e300, np.zeros(3)
             return -lml, -grad
 
-        self._D2 = sq_dist(self.X_, self.X_)  # X is fixed while θ moves
         try:
             res = minimize(objective, theta0, jac=True, method="L-BFGS-B", bounds=bounds)
             ok = bool(np.all(np.isfinite(res.x))) and np.isfinite(res.fun) and -res.fun >= lml0
         except (ValueError, np.linalg.LinAlgError, FloatingPointError):
             ok = False
-        finally:
-            self._D2 = None
         self.optimizer_ok_ = ok
         self.theta = res.x if ok else theta0
 
