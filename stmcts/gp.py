@@ -114,6 +114,8 @@ class GaussianProcess:
         self.y_mean_ = 0.0
         self.y_scale_ = 1.0
         self.L_ = np.zeros((0, 0))
+        self._Linv: np.ndarray | None = None  # L_^{-1}, made on demand by inverse_factor()
+        self._y_obs = np.zeros(0)  # the targets as given
         self.alpha_ = np.zeros(0)
         self.optimizer_ok_ = True
 
@@ -153,14 +155,67 @@ class GaussianProcess:
         if not (np.all(np.isfinite(X)) and np.all(np.isfinite(y))):
             raise ValueError("X and y must be finite")
         self.X_ = X
-        self.y_mean_, self.y_scale_ = self._normalise(y)
-        self.y_ = (y - self.y_mean_) / self.y_scale_
+        self._set_targets(y)
         if optimize and self.n > 0:
             self._optimize()
         self._factorise()
         return self
 
+    def update(self, X: np.ndarray, y: np.ndarray) -> "GaussianProcess":
+        """Add observations X (m, 2), y (m,) with the hyperparameters kept: the same model as
+        :meth:`fit` on all the data, but the Cholesky factor (and, once asked for, its inverse)
+        grows by one block, O(n² m), instead of being refactorised, O(n³).
+
+            chol(K') = [[L, 0], [B^T, L_s]],  B = L^{-1} K(X_old, X),  L_s = chol(K(X, X) + σ²I − B^T B)
+
+        The targets are renormalised over all the data and α re-solved, O(n²).
+        """
+        X = np.asarray(X, dtype=float).reshape(-1, 2)
+        y = np.asarray(y, dtype=float).reshape(-1)
+        if X.shape[0] != y.shape[0]:
+            raise ValueError(f"X has {X.shape[0]} rows but y has {y.shape[0]}")
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(y))):
+            raise ValueError("X and y must be finite")
+        n, m = self.n, X.shape[0]
+        if n == 0:
+            return self.fit(X, y)
+        if m == 0:
+            return self
+        B = solve_triangular(self.L_, self.kernel(self.X_, X), lower=True)  # (n, m)
+        S = self.kernel(X, X) - B.T @ B
+        S[np.diag_indices_from(S)] += self.noise_var
+        Ls = robust_cholesky(S)
+        L = np.zeros((n + m, n + m))
+        L[:n, :n] = self.L_
+        L[n:, :n] = B.T
+        L[n:, n:] = Ls
+        if self._Linv is not None:  # inv([[L, 0], [B^T, Ls]]) = [[L^-1, 0], [−Ls^-1 B^T L^-1, Ls^-1]]
+            Ls_inv = solve_triangular(Ls, np.eye(m), lower=True)
+            Linv = np.zeros((n + m, n + m))
+            Linv[:n, :n] = self._Linv
+            Linv[n:, :n] = -(Ls_inv @ B.T) @ self._Linv
+            Linv[n:, n:] = Ls_inv
+            self._Linv = Linv
+        self.L_ = L
+        self.X_ = np.vstack([self.X_, X])
+        self._set_targets(np.concatenate([self._y_obs, y]))
+        self.alpha_ = solve_triangular(L.T, solve_triangular(L, self.y_, lower=True), lower=False)
+        return self
+
+    def inverse_factor(self) -> np.ndarray:
+        """L^{-1} (n, n), lower triangular: computed once after :meth:`fit`, then kept up to
+        date by :meth:`update`."""
+        if self._Linv is None:
+            self._Linv = solve_triangular(self.L_, np.eye(self.n), lower=True) if self.n else np.zeros((0, 0))
+        return self._Linv
+
+    def _set_targets(self, y: np.ndarray) -> None:
+        self._y_obs = y
+        self.y_mean_, self.y_scale_ = self._normalise(y)
+        self.y_ = (y - self.y_mean_) / self.y_scale_
+
     def _factorise(self) -> None:
+        self._Linv = None
         K = self.kernel(self.X_, self.X_)
         K[np.diag_indices_from(K)] += self.noise_var
         self.L_ = robust_cholesky(K)

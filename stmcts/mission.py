@@ -140,10 +140,13 @@ def run_mission(
                 r = result.child_rewards[k]
                 reward = r if r.size == 2 else np.array([np.nan, r[0]])
             y = sensor.observe(hotspot(X, mean), sensor_rng)
-            window.append((X, y))
-            Xw = np.vstack([w[0] for w in window])
-            yw = np.concatenate([w[1] for w in window])
-            gp.fit(Xw, yw, optimize=cfg.gp.optimize and Xw.shape[0] > 0)
+            if cfg.gp.window is None and not cfg.gp.optimize:
+                gp.update(X, y)  # every sample kept, θ fixed: a rank-m update of the factor
+            else:
+                window.append((X, y))
+                Xw = np.vstack([w[0] for w in window])
+                yw = np.concatenate([w[1] for w in window])
+                gp.fit(Xw, yw, optimize=cfg.gp.optimize and Xw.shape[0] > 0)
             log.trajectory.append(
                 dict(
                     step=t, action=s, primitive=int(result.action), x=pose[0], y=pose[1], heading=pose[2],

@@ -40,19 +40,35 @@ def arv(gp: GaussianProcess, X: np.ndarray, conditioned_on: np.ndarray | None = 
 
 @dataclass(frozen=True)
 class Conditioning:
-    """What a tree node conditions on: points P (p, 2) and the inverse Cholesky factor
-    Linv (p, p) of K(P, P) + σ_n² I, in normalised-target units."""
+    """What a tree node conditions on: the points P (n + a, 2), the GP's data D (n) then the
+    path's points A (a), and the inverse Cholesky factor of K(P, P) + σ_n² I in two parts,
+
+        L_P^{-1} = [[L_D^{-1}, 0], H],
+
+    L_D^{-1} (n, n) the data's, shared by every node, and H (a, n + a) the path's own rows. A
+    node costs O(a (n + a)) memory, not O((n + a)²), however much data the GP holds.
+    Normalised-target units.
+    """
 
     P: np.ndarray
-    Linv: np.ndarray
+    LD: np.ndarray
+    H: np.ndarray
+
+    @property
+    def Linv(self) -> np.ndarray:
+        """L_P^{-1} (n + a, n + a), assembled."""
+        n, a = self.LD.shape[0], self.H.shape[0]
+        return np.vstack([np.hstack([self.LD, np.zeros((n, a))]), self.H])
 
 
 @dataclass(frozen=True)
 class ArvFactors:
-    """What conditioning on a primitive's points X (m, 2) after P takes:
-    V = L_P^{-1} K(P, X) (p, m) and the Schur complement B = Σ(X | P) + σ_n² I (m, m)."""
+    """What conditioning on a primitive's points X (m, 2) after P takes: V = L_P^{-1} K(P, X)
+    in its data rows VD (n, m) and path rows VA (a, m), and the Schur complement
+    B = Σ(X | P) + σ_n² I (m, m)."""
 
-    V: np.ndarray
+    VD: np.ndarray
+    VA: np.ndarray
     B: np.ndarray
 
 
@@ -86,9 +102,7 @@ class PathInformation:
         flat = se_kernel(local.reshape(-1, 2), after.reshape(-1, 2), gp.lengthscale, gp.signal_var)
         self.pairs = flat.reshape(K, M, K, K, M)[np.arange(K), :, np.arange(K)]  # (K_b, M, K_a, M)
         self.noise_eye = self.noise_var * np.eye(M)
-        n = gp.n
-        Linv = solve_triangular(gp.L_, np.eye(n), lower=True) if n else np.zeros((0, 0))
-        self.root = Conditioning(gp.X_.copy(), Linv)
+        self.root = Conditioning(gp.X_, gp.inverse_factor(), np.zeros((0, gp.n)))  # shared, never written to
 
     def _kernel(self, P: np.ndarray, X: np.ndarray) -> np.ndarray:
         """se_kernel(P, X) with fewer temporaries (the search's hottest call)."""
@@ -107,31 +121,37 @@ class PathInformation:
         per point, in the units of y²."""
         return max(float(np.vdot(S, spd_solve(B, S))) / S.shape[0] * self.out_scale, 0.0)
 
+    def _project(self, cond: Conditioning, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """V = L_P^{-1} K(P, X), as its data rows (n, m) and path rows (a, m)."""
+        Kp = self._kernel(cond.P, X)
+        return cond.LD @ Kp[: cond.LD.shape[0]], cond.H @ Kp
+
     def single(self, cond: Conditioning, k: int, X: np.ndarray) -> tuple[float, ArvFactors]:
         """ARV of primitive k at its world points X (m, 2) given `cond`, and the factors
         that :meth:`extend` and :meth:`arv_after` take."""
         m = X.shape[0]
-        # V = L_P^{-1} K(P, X); S = Σ(X | P) = K(X, X) − V^T V   (Eq. 2)
-        V = cond.Linv @ self._kernel(cond.P, X)
-        S = self.blocks[k, :m, :m] - V.T @ V
+        VD, VA = self._project(cond, X)
+        S = self.blocks[k, :m, :m] - VD.T @ VD - VA.T @ VA  # Σ(X | P) = K(X, X) − V^T V   (Eq. 2)
         B = S + self.noise_eye[:m, :m]
-        return self._arv(S, B), ArvFactors(V, B)
+        return self._arv(S, B), ArvFactors(VD, VA, B)
 
     def extend(self, cond: Conditioning, factors: ArvFactors, X: np.ndarray) -> Conditioning:
         """The conditioning of the child that also observed the points X (m, 2) that
         `factors` came from.
 
         chol(K_P'P' + σ²I) = [[L_P, 0], [V^T, L_s]] with L_s = chol(B), so its inverse is
-        [[L_P^{-1}, 0], [−L_s^{-1} V^T L_P^{-1}, L_s^{-1}]]: a rank-m block update.
+        [[L_P^{-1}, 0], [−L_s^{-1} V^T L_P^{-1}, L_s^{-1}]]: m new rows of H.
         """
         m = X.shape[0]
-        Ls_inv, info = dtrtri(spd_cholesky(factors.B), lower=1)
-        p = cond.Linv.shape[0]
-        Linv = np.zeros((p + m, p + m))
-        Linv[:p, :p] = cond.Linv
-        Linv[p:, :p] = -(Ls_inv @ factors.V.T) @ cond.Linv
-        Linv[p:, p:] = Ls_inv
-        return Conditioning(np.vstack([cond.P, X]), Linv)
+        Ls_inv, _ = dtrtri(spd_cholesky(factors.B), lower=1)
+        n, a = cond.LD.shape[0], cond.H.shape[0]
+        VtL = factors.VA.T @ cond.H  # V^T L_P^{-1}, (m, n + a)
+        VtL[:, :n] += factors.VD.T @ cond.LD
+        H = np.zeros((a + m, n + a + m))
+        H[:a, : n + a] = cond.H
+        H[a:, : n + a] = -Ls_inv @ VtL
+        H[a:, n + a :] = Ls_inv
+        return Conditioning(np.vstack([cond.P, X]), cond.LD, H)
 
     def arv_after(self, cond: Conditioning, factors: ArvFactors, b: int, a: int, X: np.ndarray) -> float:
         """ARV of primitive a at points X (m, 2), taken right after primitive b, given `cond`
@@ -142,9 +162,9 @@ class PathInformation:
         X_b as well leaves Σ(X | P, X_b) = K(X, X) − W^T W − C^T B_b^{-1} C.
         """
         m, mb = X.shape[0], self.counts[b]
-        W = cond.Linv @ self._kernel(cond.P, X)
-        C = self.pairs[b, :mb, a, :m] - factors.V.T @ W
-        S = self.blocks[a, :m, :m] - W.T @ W - C.T @ spd_solve(factors.B, C)
+        WD, WA = self._project(cond, X)
+        C = self.pairs[b, :mb, a, :m] - factors.VD.T @ WD - factors.VA.T @ WA
+        S = self.blocks[a, :m, :m] - WD.T @ WD - WA.T @ WA - C.T @ spd_solve(factors.B, C)
         return self._arv(S, S + self.noise_eye[:m, :m])
 
 

@@ -60,6 +60,25 @@ def test_grid_mean_matches_sklearn(center):
     np.testing.assert_allclose(gp.predict_mean_grid(axis).ravel(), ref, rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("center", [False, True])
+def test_rank_m_updates_equal_a_fit_on_all_the_data(center):
+    X, y = _data(60)
+    inc = GaussianProcess(6.0, 1.3, 0.02, center_y=center).fit(X[:10], y[:10])
+    inc.inverse_factor()  # from here on kept up to date by the updates
+    for lo, hi in ((10, 16), (16, 16), (16, 40), (40, 60)):
+        inc.update(X[lo:hi], y[lo:hi])
+    full = GaussianProcess(6.0, 1.3, 0.02, center_y=center).fit(X, y)
+    np.testing.assert_allclose(inc.L_, full.L_, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(inc.inverse_factor(), np.linalg.inv(full.L_), rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(inc.alpha_, full.alpha_, rtol=1e-9, atol=1e-12)
+    Xs = np.random.default_rng(5).uniform(-25, 25, (30, 2))
+    for a, b in zip(inc.predict(Xs, full_cov=True), full.predict(Xs, full_cov=True)):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+    assert inc.y_scale_ == pytest.approx(full.y_scale_, rel=1e-15)
+    empty = GaussianProcess().update(X[:5], y[:5])  # the first update is a fit
+    np.testing.assert_allclose(empty.alpha_, GaussianProcess().fit(X[:5], y[:5]).alpha_)
+
+
 def test_lml_and_gradient_match_sklearn_and_finite_differences():
     X, y = _data(30, seed=2)
     gp = GaussianProcess(4.0, 0.7, 0.05, normalize_y=False).fit(X, y)

@@ -75,6 +75,16 @@ def test_window_limits_the_model_memory():
     assert log.metrics[-1]["n_samples"] == sum(r["n_samples"] for r in log.trajectory)
 
 
+def test_keeping_every_sample_by_rank_m_updates_equals_refitting():
+    """window=null grows the GP by updates; a window longer than the mission refits from all the
+    samples after every action. Same model, so the same mission (to rounding)."""
+    cfg = cfg_for("mpts", steps=3)
+    grown = tables(run_mission(dataclasses.replace(cfg, gp=dataclasses.replace(cfg.gp, window=None))))
+    refit = tables(run_mission(dataclasses.replace(cfg, gp=dataclasses.replace(cfg.gp, window=1000))))
+    np.testing.assert_array_equal(grown["trajectory"]["primitive"], refit["trajectory"]["primitive"])
+    np.testing.assert_allclose(grown["metrics"]["rmse"], refit["metrics"]["rmse"], rtol=1e-9)
+
+
 def test_corner_start_recovers_by_turning_in_place():
     cfg = cfg_for("pareto", steps=1)
     cfg = dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, start=[74.8, 74.8], heading=np.pi / 4))
