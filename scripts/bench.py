@@ -19,6 +19,7 @@ import statistics
 import subprocess
 import sys
 import time
+import types
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -31,7 +32,7 @@ from stmcts.config import Config, PlannerConfig, PrimitivesConfig  # noqa: E402
 from stmcts.env import ForecastCurrent, Grid, Hotspot, RotatingUniformCurrent, Sensor, spawn_streams  # noqa: E402
 from stmcts.gp import GaussianProcess  # noqa: E402
 from stmcts.mission import make_gp, make_library, make_planner  # noqa: E402
-from stmcts.planners import FinalRule, PlannerKind  # noqa: E402
+from stmcts.planners import FinalRule, PlannerKind, RandomRollout, search  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ROWS: list[dict] = []
@@ -67,16 +68,29 @@ def mid_mission_state(cfg: Config, seed: int = 0):
     return make_planner(cfg, lib, grid, fc), gp, pose
 
 
-def iterations_per_second(cfg: Config, repeats: int) -> float:
+def iterations_per_second(cfg: Config, repeats: int, generic_rollout: bool = False) -> float:
+    """Iterations per second of whole decisions (reward set-up included), median of repeats.
+
+    generic_rollout: roll out with RandomRollout's loop, which builds and evaluates every state
+    it passes (what the search did before it had PathProblem.rollout): the in-run baseline.
+    """
     planner, gp, pose = mid_mission_state(cfg)
     rng = np.random.default_rng(1)
-    planner.plan(gp, pose, 0, 2, rng)  # warm-up
+
+    def plan():
+        if not generic_rollout:
+            return planner.plan(gp, pose, 0, 2, rng).result
+        problem = planner.problem(gp, 0, 2)
+        problem.rollout = types.MethodType(RandomRollout.rollout, problem)
+        return search(problem, problem.root(pose), planner.params, rng)
+
+    plan()  # warm-up
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
-        d = planner.plan(gp, pose, 0, 2, rng)
+        result = plan()
         times.append(time.perf_counter() - t)
-    return d.result.iterations / statistics.median(times)
+    return result.iterations / statistics.median(times)
 
 
 def bench_search(quick: bool) -> None:
@@ -84,6 +98,10 @@ def bench_search(quick: bool) -> None:
     for kind in ("uct", "pareto", "mpts"):
         row("search", f"{kind} iterations/s (200 it, 11 prims, rollout 2)", iterations_per_second(planner_cfg(kind), reps), "it/s",
             "median of decisions incl. reward set-up")
+    lean = ROWS[-1]["value"]
+    generic = iterations_per_second(planner_cfg("mpts"), reps, generic_rollout=True)
+    row("search", "mpts iterations/s, generic rollout (baseline)", generic, "it/s", "every rollout state built and evaluated")
+    row("search", "mpts: PathProblem.rollout / generic rollout", lean / generic, "x", "same draws, same returns")
 
 
 def mission_subprocess(overrides: list[str], tmp: Path) -> tuple[float, float]:
@@ -106,13 +124,17 @@ def mission_subprocess(overrides: list[str], tmp: Path) -> tuple[float, float]:
 
 def bench_missions(quick: bool, tmp: Path) -> None:
     steps = ["mission.steps=10"] if quick else []
+    walls = {}
     for kind in ("uct", "pareto", "mpts"):
         wall, rss = mission_subprocess([f"planner={kind}", "seed=0", *steps], tmp)
+        walls[kind] = wall
         row("mission", f"{kind} mission wall time{' (10 steps)' if quick else ''}", wall, "s")
         row("mission", f"{kind} peak RSS", rss, "MB")
-    # Keeping every sample makes each node's conditioning set grow with the mission (no rank-k
-    # updates or sparse approximation yet), so only the first steps are timed.
-    for n_steps in (5, 10):
+    for kind in ("uct", "pareto"):
+        row("mission", f"{kind} wall / mpts wall", walls[kind] / walls["mpts"], "x")
+    # Every sample kept: the GP grows by rank-m updates, but each ARV in the search is still
+    # conditioned on all n samples, O(n² m) a primitive.
+    for n_steps in (10,) if quick else (10, 20, 40, 60):
         wall, rss = mission_subprocess(["planner=mpts", "seed=0", "gp.window=null", f"mission.steps={n_steps}"], tmp)
         row("scaling", f"mpts gp.window=null, {n_steps} steps", wall, "s", f"peak RSS {rss:.0f} MB; every sample kept")
 

@@ -91,13 +91,16 @@ class Bilinear:
         self.table = np.stack([f00, f01 - f00, f10 - f00, f11 - f10 - f01 + f00], axis=-1).reshape(-1, 4)
         self.lo, self.spacing, self.n = grid.lo, grid.spacing, field.shape[0]
         self._stride = np.array([1, self.n - 1])  # (i, j) -> cell j * (n - 1) + i
+        self._spans_field = grid.lo + grid.spacing * (self.n - 1) == grid.hi
 
-    def mean(self, xy: np.ndarray) -> float:
-        """Mean of the interpolated field over the points xy (m, 2) [m]."""
+    def mean(self, xy: np.ndarray, inside: bool = False) -> float:
+        """Mean of the interpolated field over the points xy (m, 2) [m]. ``inside`` promises
+        that every point lies in [lo, hi]², which saves the clamping when the grid spans it."""
         m = xy.shape[0]
         uv = (xy - self.lo) / self.spacing
-        np.maximum(uv, 0.0, out=uv)
-        np.minimum(uv, self.n - 1.0, out=uv)
+        if not (inside and self._spans_field):
+            np.maximum(uv, 0.0, out=uv)
+            np.minimum(uv, self.n - 1.0, out=uv)
         ij = uv.astype(np.intp)
         np.minimum(ij, self.n - 2, out=ij)
         uv -= ij  # (fu, fv)

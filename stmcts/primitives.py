@@ -74,6 +74,11 @@ class PrimitiveLibrary:
 
     # -------------------------------------------------------------------------------------------
     @cached_property
+    def memo(self) -> dict:
+        """Arrays derived from the library, for whoever computes them (see rewards)."""
+        return {}
+
+    @cached_property
     def _complex(self) -> np.ndarray:
         """(K, M) sample points as x + iy."""
         return self.points[..., 0] + 1j * self.points[..., 1]

@@ -93,14 +93,9 @@ class PathInformation:
         self.noise_var = gp.noise_var
         self.out_scale = gp.y_scale_**2
         self.lengthscale, self.signal_var = gp.lengthscale, gp.signal_var
-        local = library.points
-        K, M, _ = local.shape
+        K, M, _ = library.points.shape
         self.counts = np.asarray(library.counts)
-        self.blocks = np.stack([se_kernel(p, p, gp.lengthscale, gp.signal_var) for p in local])  # (K, M, M)
-        # pairs[b, :, a] = K(X_b, X_a) with X_a placed at the end of b, in b's frame
-        after = np.stack([library.place_points(end) for end in library.ends])  # (K_b, K_a, M, 2)
-        flat = se_kernel(local.reshape(-1, 2), after.reshape(-1, 2), gp.lengthscale, gp.signal_var)
-        self.pairs = flat.reshape(K, M, K, K, M)[np.arange(K), :, np.arange(K)]  # (K_b, M, K_a, M)
+        self.blocks, self.pairs = _prior_blocks(library, gp.lengthscale, gp.signal_var)
         self.noise_eye = self.noise_var * np.eye(M)
         self.root = Conditioning(gp.X_, gp.inverse_factor(), np.zeros((0, gp.n)))  # shared, never written to
 
@@ -166,6 +161,26 @@ class PathInformation:
         C = self.pairs[b, :mb, a, :m] - factors.VD.T @ WD - factors.VA.T @ WA
         S = self.blocks[a, :m, :m] - WD.T @ WD - WA.T @ WA - C.T @ spd_solve(factors.B, C)
         return self._arv(S, S + self.noise_eye[:m, :m])
+
+
+def _prior_blocks(library: PrimitiveLibrary, lengthscale: float, signal_var: float) -> tuple[np.ndarray, np.ndarray]:
+    """K(X_k, X_k) (K, M, M) of each primitive, and pairs (K_b, M, K_a, M): K(X_b, X_a) with
+    primitive a placed at the end of b, in b's frame. Kept on the library for the last
+    hyperparameters asked for (fixed for a whole mission by default)."""
+    key = (lengthscale, signal_var)
+    memo = library.memo.get("prior_blocks")
+    if memo is not None and memo[0] == key:
+        return memo[1]
+    local = library.points
+    K, M, _ = local.shape
+    blocks = np.stack([se_kernel(p, p, lengthscale, signal_var) for p in local])
+    after = np.stack([library.place_points(end) for end in library.ends])  # (K_b, K_a, M, 2)
+    flat = se_kernel(local.reshape(-1, 2), after.reshape(-1, 2), lengthscale, signal_var)
+    pairs = flat.reshape(K, M, K, K, M)[np.arange(K), :, np.arange(K)]
+    for a in (blocks, pairs):
+        a.flags.writeable = False  # shared by every decision
+    library.memo["prior_blocks"] = (key, (blocks, pairs))
+    return blocks, pairs
 
 
 def spd_cholesky(B: np.ndarray) -> np.ndarray:

@@ -88,6 +88,8 @@ def test_tabulated_bilinear_is_the_same_interpolant():
     q[:4] = [[-5, -5], [5, 5], [5, -5], [0.25, 5]]  # corners and the last row
     for chunk in np.split(q, 50):
         assert table.mean(chunk) == pytest.approx(bilinear(field, g, chunk).mean(), rel=1e-12, abs=1e-12)
+        inner = np.clip(chunk, -5, 5)  # points promised inside: the same values without clamping
+        assert table.mean(inner, inside=True) == table.mean(inner)
     # a bilinear field xy is reproduced exactly between nodes
     P = g.points()
     xy = (P[:, 0] * P[:, 1]).reshape(g.shape)

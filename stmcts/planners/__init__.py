@@ -84,7 +84,8 @@ class PathProblem:
         self.n_actions = library.size
         self.n_objectives = 2 if field is not None else 1
         self._hotspot = Bilinear(field, grid) if field is not None else None
-        self._all_valid = np.ones(library.size, dtype=bool)
+        self._all_valid = np.ones(library.size, dtype=bool)  # shared by every state inside the field
+        self._all_actions = np.arange(library.size)
 
     def state_at(self, pose: np.ndarray, cond: Conditioning) -> RobotState:
         if self.library.all_inside(pose, self.lo, self.hi):
@@ -107,7 +108,7 @@ class PathProblem:
     def _vector(self, X: np.ndarray, arv: float) -> tuple[float, ...]:
         if self._hotspot is None:
             return (arv,)
-        return (self._hotspot.mean(X), arv)  # Eq. (3)
+        return (self._hotspot.mean(X, inside=True), arv)  # Eq. (3); the search takes valid primitives only
 
     def step(self, state: RobotState, action: int) -> tuple[tuple[float, ...], RobotState]:
         r, factors, X = self.rewards(state, action)
@@ -126,7 +127,7 @@ class PathProblem:
         cond = state.cond
         b, X_b, factors = -1, None, None  # the last primitive taken, its points and factors
         for j in range(depth):
-            acts = np.flatnonzero(state.valid)
+            acts = self._all_actions if state.valid is self._all_valid else np.flatnonzero(state.valid)
             if acts.size == 0:
                 break
             a = int(acts[rng.integers(acts.size)])
