@@ -28,7 +28,7 @@ test: $(TEST_STAMP)
 	$(BIN)/python -m pytest
 
 bench: $(TEST_STAMP)
-	$(BIN)/python scripts/bench.py
+	$(BIN)/python scripts/bench.py $(BENCH_ARGS)
 
 # Ray is heavy (~400 MB) and pins old cloudpickle/joblib: its own environment, not in `make test`.
 .venv-ray/.installed: pyproject.toml

@@ -1,7 +1,10 @@
 """Benchmarks: tree-search speed, mission wall time and memory, GP fit against scikit-learn,
 scaling, start-up. Prints a table and writes it as CSV and JSON.
 
-    .venv/bin/python scripts/bench.py [--quick] [--out DIR]
+    .venv/bin/python scripts/bench.py [--quick] [--out DIR] [--only SECTION...] [--against REV]
+
+``--against REV`` also runs commit REV's own search and mission benchmarks in this session and
+reports each of our numbers as a ratio to its (``make bench BENCH_ARGS='--against ff9ad1d'``).
 
 Every ratio compares two things measured in this same run (the machine is noisy). scikit-learn
 is needed only for the GP section (``pip install -e '.[test]'``); without it that section is
@@ -210,11 +213,41 @@ def bench_startup() -> None:
         row("startup", name, statistics.median(times), "s", "median of 5")
 
 
+def bench_against(rev: str, sections: list[str], quick: bool, tmp: Path) -> None:
+    """Run the search and mission benchmarks of commit `rev` (its own scripts/bench.py, in a git
+    worktree) in this session, and add the ratio of each of our numbers to its.
+
+    The old code runs with this checkout's Hydra configs (conf/ is installed from here)."""
+    wanted = [s for s in ("search", "mission") if s in sections]
+    if not wanted:
+        return
+    wt, out = tmp / "baseline", tmp / "baseline-out"
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(wt), rev], check=True, capture_output=True)
+    try:
+        print(f"baseline: {rev}'s own benchmark, sections {' '.join(wanted)} ...", flush=True)
+        cmd = [sys.executable, str(wt / "scripts" / "bench.py"), "--only", *wanted, "--out", str(out)]
+        r = subprocess.run(cmd + (["--quick"] if quick else []), cwd=wt, capture_output=True, text=True,
+                           env={**os.environ, "PYTHONPATH": str(wt)})
+        if r.returncode != 0:
+            raise RuntimeError(f"the benchmark of {rev} failed:\n{r.stderr[-2000:]}")
+        theirs = {x["name"]: x for x in json.loads(next(out.glob("*.json")).read_text())["rows"]}
+    finally:
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(wt)], capture_output=True)
+    for mine in [x for x in ROWS if x["section"] in wanted]:
+        base = theirs.get(mine["name"])
+        if base is None or base["unit"] != mine["unit"] or mine["unit"] not in ("it/s", "s", "MB"):
+            continue
+        better = mine["value"] / base["value"] if mine["unit"] == "it/s" else base["value"] / mine["value"]
+        row("against", f"{mine['name']}", better, "x", f"{rev}: {base['value']:.4g} {base['unit']}"
+            + (" (lower is better: old / new)" if mine["unit"] != "it/s" else ""))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats and a 10-step mission (smoke test)")
     ap.add_argument("--out", type=Path, default=ROOT / "outputs" / "bench")
     ap.add_argument("--only", nargs="*", default=None, choices=("search", "mission", "gp", "scaling", "startup"))
+    ap.add_argument("--against", metavar="REV", help="also run commit REV's search and mission benchmarks, and report ratios")
     args = ap.parse_args()
     import tempfile
 
@@ -231,6 +264,8 @@ def main() -> None:
             bench_scaling(args.quick)
         if "startup" in sections:
             bench_startup()
+        if args.against:
+            bench_against(args.against, sections, args.quick, Path(tmp))
     args.out.mkdir(parents=True, exist_ok=True)
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d_%H-%M-%S")
     meta = dict(date=stamp, machine=platform.machine(), cpus=os.cpu_count(), python=platform.python_version(),

@@ -4,7 +4,9 @@ Inside the tree search, ARV of an edge is conditioned on the sample points of ev
 it (fantasised observations: a variance needs no y), so that a plan that revisits a spot does
 not count its information twice. :class:`PathInformation` does that without refitting a GP per
 node: every node carries the inverse Cholesky factor of its conditioning set P = D ∪ A (data and
-ancestors' points), and a child's factor is the parent's extended by one block (a rank-m update).
+ancestors' points), the data's part shared by all nodes, and a child's factor is its parent's
+extended by one block of rows (a rank-m update). A rollout's last step does not even need that:
+one Schur complement gives its ARV from the previous primitive's factors.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dposv, dpotrf, dtrtri
 
 from stmcts.env import Grid, bilinear
-from stmcts.gp import GaussianProcess, robust_cholesky, se_kernel
+from stmcts.gp import GaussianProcess, robust_cholesky, se_kernel, sq_dist
 from stmcts.primitives import PrimitiveLibrary
 
 
@@ -101,11 +103,7 @@ class PathInformation:
 
     def _kernel(self, P: np.ndarray, X: np.ndarray) -> np.ndarray:
         """se_kernel(P, X) with fewer temporaries (the search's hottest call)."""
-        d = P[:, 0, None] - X[:, 0]
-        e = P[:, 1, None] - X[:, 1]
-        d *= d
-        e *= e
-        d += e
+        d = sq_dist(P, X)
         d *= -0.5 / (self.lengthscale * self.lengthscale)
         np.exp(d, out=d)
         d *= self.signal_var

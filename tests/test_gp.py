@@ -75,6 +75,13 @@ def test_rank_m_updates_equal_a_fit_on_all_the_data(center):
     for a, b in zip(inc.predict(Xs, full_cov=True), full.predict(Xs, full_cov=True)):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
     assert inc.y_scale_ == pytest.approx(full.y_scale_, rel=1e-15)
+    # the O(n) LML from the model's factor is the LML recomputed from scratch
+    assert inc.log_marginal_likelihood() == pytest.approx(full.log_marginal_likelihood(full.theta), rel=1e-10)
+    assert full.log_marginal_likelihood() == pytest.approx(full.log_marginal_likelihood(full.theta), rel=1e-12)
+    inc.lengthscale = 3.0  # θ changed behind the factor's back: the next update refits
+    inc.update(X[:0], y[:0])
+    ref = GaussianProcess(3.0, 1.3, 0.02, center_y=center).fit(X, y)
+    np.testing.assert_allclose(inc.alpha_, ref.alpha_, rtol=1e-9, atol=1e-12)
     empty = GaussianProcess().update(X[:5], y[:5])  # the first update is a fit
     np.testing.assert_allclose(empty.alpha_, GaussianProcess().fit(X[:5], y[:5]).alpha_)
 

@@ -126,3 +126,33 @@ def test_plot_never_executes_what_it_reads(sweep, cli, tmp_path):
     r = cli(["plot", str(run), "--out", str(tmp_path / "o"), "--animate", str(run)])
     assert r.returncode == 2 and "cannot animate" in r.stderr and "Traceback" not in r.stderr
     assert not marker.exists()
+
+
+def test_compare_runs_finds_identical_and_changed_missions(sweep, tmp_path):
+    import importlib.util
+    import shutil
+
+    from conftest import ROOT
+
+    spec = importlib.util.spec_from_file_location("compare_runs", ROOT / "scripts" / "compare_runs.py")
+    compare_runs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(compare_runs)
+    other = tmp_path / "other"
+    shutil.copytree(sweep, other)
+    (changed,) = other.glob("*_pareto_seed1")
+    traj = pd.read_parquet(changed / "trajectory.parquet")
+    traj.loc[3, "primitive"] = (traj.loc[3, "primitive"] + 1) % 11  # a different fourth action
+    traj.to_parquet(changed / "trajectory.parquet")
+    metrics = pd.read_parquet(changed / "metrics.parquet")
+    metrics.loc[2, "rmse"] *= 1.5
+    metrics.to_parquet(changed / "metrics.parquet")
+    per_run = compare_runs.compare(sweep, other)
+    assert len(per_run) == 9
+    diff = per_run[~per_run["identical"]]
+    assert list(zip(diff["planner"], diff["seed"])) == [("pareto", 1)]
+    step, action = traj.loc[3, ["step", "action"]]
+    assert diff["first_divergence"].item() == f"step {step}, action {action}"
+    table = compare_runs.summary(per_run).set_index("planner")
+    assert table.loc["uct", "identical"] == 3 and table.loc["pareto", "identical"] == 2
+    assert table.loc["uct", "p_rmse"] == 1.0  # no difference at all
+    assert table.loc["pareto", "rmse_new"] > table.loc["pareto", "rmse_old"]

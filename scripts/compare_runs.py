@@ -1,0 +1,90 @@
+"""Compare two sets of runs of the same planners and seeds, e.g. a sweep before and after a change.
+
+    .venv/bin/python scripts/compare_runs.py OLD NEW [--markdown]
+
+OLD and NEW are run or sweep folders (anything `stmcts plot` takes). For every (planner, seed)
+present in both it reports whether the two missions are identical (every action, and every
+metric bit for bit, timing aside) and, if not, the first decision where they part; then, per
+planner, the mean RMSE and mean distance of each side with a paired Wilcoxon signed-rank test
+of the per-seed differences.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.stats import wilcoxon
+
+from stmcts.plot import load_runs
+
+TIMING = ["plan_seconds"]
+
+
+def _load(path: Path) -> dict[tuple[str, int], Path]:
+    runs, skipped = load_runs([path])
+    for s in skipped:
+        print(f"skipped {s}", file=sys.stderr)
+    return {(r.planner, r.seed): r.folder for r in runs}
+
+
+def _first_divergence(a: pd.DataFrame, b: pd.DataFrame) -> str:
+    differ = np.flatnonzero(a["primitive"].to_numpy() != b["primitive"].to_numpy())
+    if differ.size == 0:
+        return "same actions"
+    row = a.iloc[differ[0]]
+    return f"step {int(row['step'])}, action {int(row['action'])}"
+
+
+def compare(old: Path, new: Path) -> pd.DataFrame:
+    A, B = _load(old), _load(new)
+    rows = []
+    for key in sorted(set(A) & set(B)):
+        ma = pd.read_parquet(A[key] / "metrics.parquet").drop(columns=TIMING, errors="ignore")
+        mb = pd.read_parquet(B[key] / "metrics.parquet").drop(columns=TIMING, errors="ignore")
+        ta, tb = (pd.read_parquet(f / "trajectory.parquet") for f in (A[key], B[key]))
+        identical = ma.equals(mb) and ta.equals(tb)
+        rows.append(dict(
+            planner=key[0], seed=key[1], identical=identical,
+            first_divergence="—" if identical else _first_divergence(ta, tb),
+            rmse_old=ma["rmse"].mean(), rmse_new=mb["rmse"].mean(),
+            distance_old=ma["distance"].mean(), distance_new=mb["distance"].mean(),
+        ))
+    if not rows:
+        raise SystemExit(f"no (planner, seed) is in both {old} and {new}")
+    return pd.DataFrame(rows)
+
+
+def summary(per_run: pd.DataFrame) -> pd.DataFrame:
+    out = []
+    for planner, g in per_run.groupby("planner", sort=False):
+        row = dict(planner=planner, seeds=len(g), identical=int(g["identical"].sum()))
+        for m in ("rmse", "distance"):
+            old, new = g[f"{m}_old"].to_numpy(), g[f"{m}_new"].to_numpy()
+            row[f"{m}_old"], row[f"{m}_new"] = old.mean(), new.mean()
+            d = new - old
+            row[f"p_{m}"] = wilcoxon(new, old).pvalue if np.any(d != 0) else 1.0
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("old", type=Path)
+    ap.add_argument("new", type=Path)
+    ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
+    args = ap.parse_args()
+    per_run = compare(args.old, args.new)
+    table = summary(per_run)
+    show = (lambda df: df.to_markdown(index=False)) if args.markdown else (lambda df: df.to_string(index=False))
+    try:
+        print(show(per_run), "", show(table), sep="\n")
+    except ImportError:  # to_markdown needs tabulate
+        print(per_run.to_string(index=False), "", table.to_string(index=False), sep="\n")
+
+
+if __name__ == "__main__":
+    main()
