@@ -233,7 +233,7 @@ def bench_against(rev: str, sections: list[str], quick: bool, tmp: Path) -> None
         theirs = {x["name"]: x for x in json.loads(next(out.glob("*.json")).read_text())["rows"]}
     finally:
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(wt)], capture_output=True)
-    for mine in [x for x in ROWS if x["section"] in wanted]:
+    for mine in [x for x in ROWS if x["section"] != "against"]:
         base = theirs.get(mine["name"])
         if base is None or base["unit"] != mine["unit"] or mine["unit"] not in ("it/s", "s", "MB"):
             continue

@@ -157,9 +157,8 @@ class GaussianProcess:
             raise ValueError("X and y must be finite")
         self.X_ = X
         self._set_targets(y)
-        if optimize and self.n > 0:
-            self._optimize()
-        self._factorise()
+        if not (optimize and self.n > 0 and self._optimize()):
+            self._factorise()
         return self
 
     def update(self, X: np.ndarray, y: np.ndarray) -> "GaussianProcess":
@@ -267,10 +266,11 @@ class GaussianProcess:
         )
         return float(lml), grad
 
-    def _objective(self, theta: np.ndarray, D2: np.ndarray) -> tuple[float, np.ndarray]:
+    def _objective(self, theta: np.ndarray, D2: np.ndarray, keep_above: float = -np.inf) -> tuple[float, np.ndarray, tuple | None]:
         """The LML and its gradient in log θ, as :meth:`log_marginal_likelihood`, for the
         optimiser: LAPACK called directly, no jitter (a failed factorisation is −∞), and the
-        gradient in O(n²) passes besides the inverse.
+        gradient in O(n²) passes besides the inverse. Also returns (L, α) if the LML exceeds
+        `keep_above` (else None).
 
         With α = K^{-1} y and K = K_f + σ_n² I:
         d/dlog σ_f² = ½ (α^T K_f α − tr(K^{-1} K_f)) = ½ (α^T y − σ_n² α^T α − n + σ_n² tr K^{-1}),
@@ -286,12 +286,13 @@ class GaussianProcess:
         # K = U^T U; K.T is the same symmetric matrix in Fortran order, so LAPACK works in place
         U, info = dpotrf(K.T, lower=0, overwrite_a=1)
         if info != 0:
-            return -np.inf, np.zeros(3)
+            return -np.inf, np.zeros(3), None
         alpha, _ = dpotrs(U, self.y_, lower=0)
         lml = -0.5 * float(self.y_ @ alpha) - float(np.sum(np.log(np.diag(U)))) - 0.5 * n * _LOG_2PI
+        factor = (U.T.copy(), alpha) if lml > keep_above else None  # potri overwrites U
         Ki, info = dpotri(U, lower=0, overwrite_c=1)  # K^{-1}: upper triangle, zeros below
         if info != 0:
-            return -np.inf, np.zeros(3)
+            return -np.inf, np.zeros(3), None
         tr_ki, a_a, a_y = float(np.trace(Ki)), float(alpha @ alpha), float(alpha @ self.y_)
         Kf *= D2  # K_f ∘ D², whose diagonal is 0: sum(K^{-1} ∘ M) is twice the upper triangle's
         grad = np.array(
@@ -301,33 +302,52 @@ class GaussianProcess:
                 0.5 * sn2 * (a_a - tr_ki),
             ]
         )
-        return lml, grad
+        return lml, grad, factor
 
-    def _optimize(self) -> None:
+    def _optimize(self) -> bool:
         """Maximise the LML over log θ by L-BFGS-B from the current θ (warm start).
 
-        Keeps the previous θ if the optimiser fails or does not improve on it.
+        Keeps the previous θ if the optimiser fails or does not improve on it. Returns True if
+        it also left the factor at the chosen θ (the best one evaluated, which L-BFGS-B returns),
+        so that :meth:`fit` need not factorise again.
         """
         from scipy.optimize import minimize  # lazy: keeps `stmcts --help` fast
 
         bounds = self.bounds.log_array()
         theta0 = np.clip(self.theta, bounds[:, 0], bounds[:, 1])
         D2 = sq_dist(self.X_, self.X_)  # X is fixed while θ moves
-        lml0 = self._objective(theta0, D2)[0]
+        last: dict = {}  # the latest evaluation: θ, LML, gradient
+        best: dict = {"lml": -np.inf}  # the best so far, with its factor
+
+        def evaluate(th: np.ndarray) -> tuple[float, np.ndarray]:
+            if "theta" not in last or not np.array_equal(last["theta"], th):
+                lml, grad, factor = self._objective(th, D2, keep_above=best["lml"])
+                last.update(theta=np.array(th), lml=lml, grad=grad)
+                if lml > best["lml"]:
+                    best.update(theta=last["theta"], lml=lml, factor=factor)
+            return last["lml"], last["grad"]
 
         def objective(th: np.ndarray) -> tuple[float, np.ndarray]:
-            lml, grad = self._objective(th, D2)
+            lml, grad = evaluate(th)
             if not np.isfinite(lml):
                 return 1e300, np.zeros(3)
             return -lml, -grad
 
+        lml0 = evaluate(theta0)[0]  # L-BFGS-B starts there too: evaluated once
         try:
             res = minimize(objective, theta0, jac=True, method="L-BFGS-B", bounds=bounds)
             ok = bool(np.all(np.isfinite(res.x))) and np.isfinite(res.fun) and -res.fun >= lml0
         except (ValueError, np.linalg.LinAlgError, FloatingPointError):
             ok = False
         self.optimizer_ok_ = ok
-        self.theta = res.x if ok else theta0
+        chosen = res.x if ok else theta0
+        self.theta = chosen
+        if "theta" not in best or not np.array_equal(best["theta"], chosen):
+            return False
+        self.L_, self.alpha_ = best["factor"]
+        self._Linv = None
+        self._factor_theta = (self.signal_var, self.lengthscale, self.noise_var)
+        return True
 
     # ---------------------------------------------------------------------------------------
     def predict_mean(self, Xs: np.ndarray) -> np.ndarray:
