@@ -61,9 +61,9 @@ class PathProblem:
     """The informative-path-planning problem of one decision, for :func:`search`.
 
     Objectives, in order: [hotspot] if a field is given, then ARV (the paper's [f_hotspot, f_ARV]).
-    Each primitive is evaluated when the search first takes it from a state, in expansion or in
-    a rollout: a node is expanded about twice on average, so evaluating all K of its primitives
-    at once would mostly be wasted.
+    Each primitive is evaluated when the search takes it from a state, in expansion or in a
+    rollout. Evaluating all K of a node's primitives at once would mostly be wasted: most nodes
+    are never expanded, and the others get two or three of their children.
     """
 
     def __init__(
