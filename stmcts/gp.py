@@ -73,6 +73,17 @@ def robust_cholesky(K: np.ndarray) -> np.ndarray:
     raise np.linalg.LinAlgError("covariance is not positive definite even with jitter")
 
 
+def _as_data(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """X as (n, 2) and y as (n,) floats; a clear error if they do not match or are not finite."""
+    X = np.asarray(X, dtype=float).reshape(-1, 2)
+    y = np.asarray(y, dtype=float).reshape(-1)
+    if X.shape[0] != y.shape[0]:
+        raise ValueError(f"X has {X.shape[0]} rows but y has {y.shape[0]}")
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(y))):
+        raise ValueError("X and y must be finite")
+    return X, y
+
+
 class GaussianProcess:
     """A zero-mean GP with an SE kernel; targets optionally scaled (and, if asked, centred).
 
@@ -149,12 +160,7 @@ class GaussianProcess:
 
     def fit(self, X: np.ndarray, y: np.ndarray, optimize: bool = False) -> "GaussianProcess":
         """Condition on data X (n, 2) [m], y (n,); with ``optimize`` refit θ first (warm start)."""
-        X = np.asarray(X, dtype=float).reshape(-1, 2)
-        y = np.asarray(y, dtype=float).reshape(-1)
-        if X.shape[0] != y.shape[0]:
-            raise ValueError(f"X has {X.shape[0]} rows but y has {y.shape[0]}")
-        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(y))):
-            raise ValueError("X and y must be finite")
+        X, y = _as_data(X, y)
         self.X_ = X
         self._set_targets(y)
         if not (optimize and self.n > 0 and self._optimize()):
@@ -170,12 +176,7 @@ class GaussianProcess:
 
         The targets are renormalised over all the data and α re-solved, O(n²).
         """
-        X = np.asarray(X, dtype=float).reshape(-1, 2)
-        y = np.asarray(y, dtype=float).reshape(-1)
-        if X.shape[0] != y.shape[0]:
-            raise ValueError(f"X has {X.shape[0]} rows but y has {y.shape[0]}")
-        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(y))):
-            raise ValueError("X and y must be finite")
+        X, y = _as_data(X, y)
         n, m = self.n, X.shape[0]
         if n == 0 or self._factor_theta != (self.signal_var, self.lengthscale, self.noise_var):
             return self.fit(np.vstack([self.X_, X]), np.concatenate([self._y_obs, y]))  # θ changed: refactorise

@@ -16,17 +16,21 @@ def dominates(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 def _front_2d(U: np.ndarray) -> np.ndarray:
-    """Bi-objective sweep in the spirit of the paper's Algorithm 1, made exact for ties.
+    """Bi-objective sweep in the spirit of the paper's Algorithm 1, made exact for ties."""
+    order = np.lexsort((-U[:, 1], -U[:, 0])).tolist()
+    return np.asarray(_sweep_2d(order, U.tolist()), dtype=np.intp)
 
-    Sort by the first objective descending, then the second descending. Walking that order, a
-    row is dominated iff some earlier row has a strictly larger second objective, or an equal
-    second and a strictly larger first objective.
+
+def _sweep_2d(order: list[int], U: list) -> list[int]:
+    """Sorted indices of the non-dominated rows of U (rows of two numbers), given `order`: the
+    rows sorted by the first objective descending, then the second descending.
+
+    Walking that order, a row is dominated iff some earlier row has a strictly larger second
+    objective, or an equal second and a strictly larger first objective.
     """
-    order = np.lexsort((-U[:, 1], -U[:, 0]))
     first = order[0]
     keep = [first]
-    best2 = U[first, 1]  # largest second objective seen so far
-    best1_at_best2 = U[first, 0]  # largest first objective among earlier rows with second == best2
+    best2, best1_at_best2 = U[first][1], U[first][0]  # largest second so far; largest first with it
     for i in order[1:]:
         u1, u2 = U[i]
         if u2 > best2:
@@ -34,7 +38,8 @@ def _front_2d(U: np.ndarray) -> np.ndarray:
             best2, best1_at_best2 = u2, u1
         elif u2 == best2 and not (best1_at_best2 > u1):
             keep.append(i)  # a duplicate of the row that set best2
-    return np.sort(np.asarray(keep, dtype=np.intp))
+    keep.sort()
+    return keep
 
 
 def _front_nd(U: np.ndarray) -> np.ndarray:
@@ -58,19 +63,7 @@ def pareto_front_small(U: list[list[float]]) -> list[int]:
     rows = [i for i, (u1, u2) in enumerate(U) if u1 == u1 and u2 == u2]  # drop NaN rows
     if not rows:
         return []
-    order = sorted(rows, key=lambda i: (-U[i][0], -U[i][1]))
-    first = order[0]
-    keep = [first]
-    best2, best1_at_best2 = U[first][1], U[first][0]
-    for i in order[1:]:
-        u1, u2 = U[i]
-        if u2 > best2:
-            keep.append(i)
-            best2, best1_at_best2 = u2, u1
-        elif u2 == best2 and not (best1_at_best2 > u1):
-            keep.append(i)
-    keep.sort()
-    return keep
+    return _sweep_2d(sorted(rows, key=lambda i: (-U[i][0], -U[i][1])), U)
 
 
 def pareto_front(U: np.ndarray) -> np.ndarray:

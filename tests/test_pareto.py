@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
-from stmcts.pareto import dominates, pareto_front
+from stmcts.pareto import dominates, pareto_front, pareto_front_small
 
 
 def brute_force(U):
@@ -42,3 +42,14 @@ def test_infinite_values_and_nan_rows():
     U = np.array([[np.inf, 0.0], [np.inf, -1.0], [0.0, -np.inf], [np.nan, 5.0]])
     np.testing.assert_array_equal(pareto_front(U), [0])
     assert pareto_front(np.zeros((0, 2))).size == 0
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(1, 3).flatmap(lambda D: arrays(np.float64, st.tuples(st.integers(1, 13), st.just(D)),
+                                                  elements=st.one_of(small_ints, st.just(np.nan)))))
+def test_plain_python_front_matches_brute_force(U):
+    """The search's list version, NaN rows included (never on the front)."""
+    finite = np.flatnonzero(~np.isnan(U).any(axis=1))
+    expected = finite[brute_force(U[finite])] if finite.size else np.zeros(0, dtype=int)
+    assert pareto_front_small(U.tolist()) == expected.tolist()
+    np.testing.assert_array_equal(pareto_front(U), expected)
