@@ -109,8 +109,9 @@ class PrimitiveLibrary:
 
     def all_inside(self, pose: np.ndarray, lo: float, hi: float) -> bool:
         """True if every primitive from pose certainly stays inside [lo, hi]² (pose at least
-        :attr:`reach` from every edge); False means: check with :meth:`valid`."""
-        r = self.reach
+        :attr:`reach` from every edge, plus a nanometre for the rounding of the placement);
+        False means: check with :meth:`valid`."""
+        r = self.reach + 1e-9
         return lo + r <= pose[0] <= hi - r and lo + r <= pose[1] <= hi - r
 
     def valid(self, pose: np.ndarray, lo: float, hi: float) -> np.ndarray:

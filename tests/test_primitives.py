@@ -70,13 +70,14 @@ def test_all_inside_is_a_sufficient_condition_and_tight():
             hits += 1
             assert lib.valid(pose, -75, 75).all()
     assert hits > 3000
-    # at exactly `reach` from the edge, some heading puts the farthest point on the edge
-    r = lib.reach
+    # just over `reach` from the edge, some heading puts the farthest point on the edge
+    r = lib.reach + 2e-9
     k, m = np.unravel_index(np.argmax(np.hypot(lib.points[..., 0], lib.points[..., 1])), lib.counts.shape + (lib.points.shape[1],))
     bearing = math.atan2(lib.points[k, m, 1], lib.points[k, m, 0])
     pose = np.array([75 - r, 0.0, -bearing])  # the farthest point straight east
     assert lib.all_inside(pose, -75, 75)
-    assert lib.place_points(pose, k)[:, 0].max() == pytest.approx(75.0, abs=1e-9)
+    assert lib.place_points(pose, k)[:, 0].max() == pytest.approx(75.0, abs=3e-9)
+    assert not lib.all_inside(pose + [1e-6, 0, 0], -75, 75)
 
 
 @pytest.mark.parametrize("count,divisions", [(0, 16), (16, 16)])

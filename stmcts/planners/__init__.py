@@ -86,6 +86,7 @@ class PathProblem:
         self._hotspot = Bilinear(field, grid) if field is not None else None
         self._all_valid = np.ones(library.size, dtype=bool)  # shared by every state inside the field
         self._all_actions = np.arange(library.size)
+        self._all_valid.flags.writeable = self._all_actions.flags.writeable = False
 
     def state_at(self, pose: np.ndarray, cond: Conditioning) -> RobotState:
         if self.library.all_inside(pose, self.lo, self.hi):

@@ -2,8 +2,10 @@
 
 UCT, Pareto MCTS and MPTS differ only in the reward vector the :class:`Problem` returns and in
 the child-selection rule; the loop below (selection, expansion, simulation, backpropagation) is
-shared. The tree lives in preallocated arrays indexed by node id (node 0 is the root), as in
-mctx: one node is created per iteration, so ``iterations + 1`` rows always suffice.
+shared. The tree is a set of flat lists indexed by node id (node 0 is the root), one node
+created per iteration; with about ten children a node, plain Python floats beat numpy's
+per-call overhead, with the same IEEE arithmetic. The problem supplies the rollout
+(:class:`RandomRollout` is the default policy built from ``valid`` and ``step``).
 
 Reward scale. UCB assumes returns in [0, 1]. Each objective is therefore normalised by the
 running min and max of the returns backed up at the same depth in this search, so siblings,
