@@ -100,6 +100,33 @@ def test_lml_and_gradient_match_sklearn_and_finite_differences():
     np.testing.assert_allclose(grad, fd, rtol=1e-5)
 
 
+def test_the_optimisers_objective_matches_sklearn_over_many_thetas():
+    """GaussianProcess._objective (LAPACK direct, trace identities) is what L-BFGS-B sees."""
+    from stmcts.gp import sq_dist
+
+    X, y = _data(30, seed=2)
+    gp = GaussianProcess(normalize_y=False).fit(X, y)
+    sk = _sk(1.0, 1.0, 0.1).fit(X, y)
+    D2 = sq_dist(X, X)
+    rng = np.random.default_rng(7)
+    for theta in np.log([1e-3, 0.5, 1e-6]) + rng.uniform(0, 1, (25, 3)) * np.log([1e6, 300.0, 1e7]):
+        lml, grad, factor = gp._objective(theta, D2)
+        lml_sk, grad_sk = sk.log_marginal_likelihood(theta, eval_gradient=True)
+        K = _K(theta, X)
+        tol = 1e-15 * np.linalg.cond(K) + 1e-13  # rounding grows with the conditioning (up to 4e8 here)
+        assert lml == pytest.approx(lml_sk, rel=tol)
+        np.testing.assert_allclose(grad, grad_sk, rtol=tol, atol=tol)
+        L, alpha = factor
+        np.testing.assert_allclose(L @ L.T, K, rtol=1e-12, atol=1e-12 * K.max())
+        np.testing.assert_allclose(alpha, np.linalg.solve(K, y), rtol=100 * tol)
+    assert gp._objective(theta, D2, keep_above=np.inf)[2] is None
+
+
+def _K(theta, X):
+    sf2, ell, sn2 = np.exp(theta)
+    return sf2 * np.exp(-0.5 * ((X[:, None] - X[None]) ** 2).sum(-1) / ell**2) + sn2 * np.eye(len(X))
+
+
 def test_optimum_is_a_local_optimum_of_sklearn_lml():
     X, y = _data(60, seed=3)
     gp = GaussianProcess(10.0, 1.0, 0.1, normalize_y=False)

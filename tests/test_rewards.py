@@ -190,3 +190,24 @@ def test_lean_rollout_equals_the_generic_one(data, condition_on_path, pose):
             generic = RandomRollout.rollout(prob, root, depth, r2)
             np.testing.assert_allclose(lean, generic, rtol=1e-10, atol=1e-300)
             assert r1.integers(1 << 30) == r2.integers(1 << 30)  # the same number of draws
+
+
+def test_prior_blocks_follow_the_hyperparameters_on_a_shared_library(data):
+    """The library keeps the kernel blocks of the last hyperparameters: a GP with others must
+    not see stale ones (and a decision with the same ones reuses them)."""
+    X, y = data
+    lib = PrimitiveLibrary.build()
+    pts = lib.place_points(np.array([1.0, -2.0, 0.4]), 3)
+    for ell in (4.0, 9.0, 4.0):
+        gp = GaussianProcess(ell, SF2, SN2, normalize_y=False).fit(X, y)
+        info = PathInformation(gp, lib)
+        ref = _arv_direct(_sk_cov_ell(X, pts, ell))
+        assert info.single(info.root, 3, pts)[0] == pytest.approx(ref, rel=1e-8)
+    again = PathInformation(gp, lib)
+    assert again.blocks is info.blocks and again.pairs is info.pairs
+
+
+def _sk_cov_ell(X, Xs, ell):
+    k = ConstantKernel(SF2, "fixed") * RBF(ell, "fixed") + WhiteKernel(SN2, "fixed")
+    _, cov = GaussianProcessRegressor(k, alpha=0.0, optimizer=None).fit(X, np.zeros(len(X))).predict(Xs, return_cov=True)
+    return cov - SN2 * np.eye(len(Xs))
