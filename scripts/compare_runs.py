@@ -1,6 +1,6 @@
 """Compare two sets of runs of the same planners and seeds, e.g. a sweep before and after a change.
 
-    .venv/bin/python scripts/compare_runs.py OLD NEW [--markdown]
+    .venv/bin/python scripts/compare_runs.py OLD NEW
 
 OLD and NEW are run or sweep folders (anything `stmcts plot` takes). For every (planner, seed)
 present in both it reports whether the two missions are identical (every action, and every
@@ -75,15 +75,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("old", type=Path)
     ap.add_argument("new", type=Path)
-    ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
     args = ap.parse_args()
     per_run = compare(args.old, args.new)
     table = summary(per_run)
-    show = (lambda df: df.to_markdown(index=False)) if args.markdown else (lambda df: df.to_string(index=False))
-    try:
-        print(show(per_run), "", show(table), sep="\n")
-    except ImportError:  # to_markdown needs tabulate
-        print(per_run.to_string(index=False), "", table.to_string(index=False), sep="\n")
+    print(per_run.to_string(index=False), "", table.to_string(index=False), sep="\n")
 
 
 if __name__ == "__main__":

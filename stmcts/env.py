@@ -62,53 +62,50 @@ class Grid:
 
 
 def bilinear(field: np.ndarray, grid: Grid, xy: np.ndarray) -> np.ndarray:
-    """Bilinear interpolation of a grid field (ny, nx) at points xy (n, 2) [m].
+    """Bilinear interpolation of a grid field (ny, nx) at points xy (..., 2) [m].
 
     Points outside the grid take the value of the nearest edge cell.
     """
-    xy = np.asarray(xy, dtype=float)
-    n = field.shape[0]
-    u = np.clip((xy[..., 0] - grid.lo) / grid.spacing, 0.0, n - 1.0)
-    v = np.clip((xy[..., 1] - grid.lo) / grid.spacing, 0.0, n - 1.0)
-    i0 = np.minimum(u.astype(np.intp), n - 2)
-    j0 = np.minimum(v.astype(np.intp), n - 2)
-    fu, fv = u - i0, v - j0
-    f00 = field[j0, i0]
-    f01 = field[j0, i0 + 1]
-    f10 = field[j0 + 1, i0]
-    f11 = field[j0 + 1, i0 + 1]
-    return (f00 * (1 - fu) + f01 * fu) * (1 - fv) + (f10 * (1 - fu) + f11 * fu) * fv
+    return Bilinear(field, grid)(xy)
 
 
 class Bilinear:
-    """:func:`bilinear` of one field, tabulated for many small queries (the tree search's
-    hotspot reward): each cell's coefficients (f00, f01 − f00, f10 − f00, f11 − f10 − f01 + f00)
-    are stored once, so a query is one gather and one contraction. The same interpolant,
-    edge clamping included; values agree to rounding."""
+    """Bilinear interpolation of one grid field, tabulated for many small queries (the tree
+    search's hotspot reward): each cell's coefficients (f00, f01 − f00, f10 − f00,
+    f11 − f10 − f01 + f00) are stored once, so a query is one gather and one contraction.
+    Points outside the grid take the value of the nearest edge cell."""
 
     def __init__(self, field: np.ndarray, grid: Grid):
         f00, f01, f10, f11 = field[:-1, :-1], field[:-1, 1:], field[1:, :-1], field[1:, 1:]
         self.table = np.stack([f00, f01 - f00, f10 - f00, f11 - f10 - f01 + f00], axis=-1).reshape(-1, 4)
         self.lo, self.spacing, self.n = grid.lo, grid.spacing, field.shape[0]
         self._stride = np.array([1, self.n - 1])  # (i, j) -> cell j * (n - 1) + i
-        self._spans_field = grid.lo + grid.spacing * (self.n - 1) == grid.hi
 
-    def mean(self, xy: np.ndarray, inside: bool = False) -> float:
-        """Mean of the interpolated field over the points xy (m, 2) [m]. ``inside`` promises
-        that every point lies in [lo, hi]², which saves the clamping when the grid spans it."""
-        m = xy.shape[0]
+    def _terms(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For points xy (m, 2): their cells' coefficients (m, 4) and the monomials
+        (1, fu, fv, fu·fv) (m, 4) of their positions in the cell."""
         uv = (xy - self.lo) / self.spacing
-        if not (inside and self._spans_field):
-            np.maximum(uv, 0.0, out=uv)
-            np.minimum(uv, self.n - 1.0, out=uv)
+        np.maximum(uv, 0.0, out=uv)
+        np.minimum(uv, self.n - 1.0, out=uv)
         ij = uv.astype(np.intp)
         np.minimum(ij, self.n - 2, out=ij)
         uv -= ij  # (fu, fv)
-        w = np.empty((m, 4))
+        w = np.empty((xy.shape[0], 4))
         w[:, 0] = 1.0
         w[:, 1:3] = uv
         np.multiply(uv[:, 0], uv[:, 1], out=w[:, 3])
-        return float(np.einsum("ij,ij->", self.table[ij @ self._stride], w)) / m
+        return self.table[ij @ self._stride], w
+
+    def __call__(self, xy: np.ndarray) -> np.ndarray:
+        """The interpolated field at points xy (..., 2) [m]."""
+        xy = np.asarray(xy, dtype=float)
+        c, w = self._terms(xy.reshape(-1, 2))
+        return np.einsum("ij,ij->i", c, w).reshape(xy.shape[:-1])
+
+    def mean(self, xy: np.ndarray) -> float:
+        """Mean of the interpolated field over the points xy (m, 2) [m], in one contraction."""
+        c, w = self._terms(xy)
+        return float(np.einsum("ij,ij->", c, w)) / xy.shape[0]
 
 
 def rmse(estimate: np.ndarray, truth: np.ndarray) -> float:

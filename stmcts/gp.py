@@ -47,8 +47,13 @@ def sq_dist(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 def se_kernel(A: np.ndarray, B: np.ndarray, lengthscale: float, signal_var: float) -> np.ndarray:
-    """k(x, x') = σ_f² exp(−|x − x'|² / (2 l²)), Sec. II-A."""
-    return signal_var * np.exp(sq_dist(A, B) * (-0.5 / (lengthscale * lengthscale)))
+    """k(x, x') = σ_f² exp(−|x − x'|² / (2 l²)), Sec. II-A. In place on the distances: the
+    tree search calls it on a few dozen pairs, where every temporary counts."""
+    k = sq_dist(A, B)
+    k *= -0.5 / (lengthscale * lengthscale)
+    np.exp(k, out=k)
+    k *= signal_var
+    return k
 
 
 def robust_cholesky(K: np.ndarray) -> np.ndarray:
@@ -178,7 +183,7 @@ class GaussianProcess:
         """
         X, y = _as_data(X, y)
         n, m = self.n, X.shape[0]
-        if n == 0 or self._factor_theta != (self.signal_var, self.lengthscale, self.noise_var):
+        if n == 0 or not self._factor_is_current():
             return self.fit(np.vstack([self.X_, X]), np.concatenate([self._y_obs, y]))  # θ changed: refactorise
         if m == 0:
             return self
@@ -225,53 +230,28 @@ class GaussianProcess:
 
     # ---------------------------------------------------------------------------------------
     def log_marginal_likelihood(self, theta: np.ndarray | None = None, eval_gradient: bool = False):
-        """log p(y | X, θ) of the normalised targets (R&W Eq. 2.30, Alg. 2.1 line 8).
+        """log p(y | X, θ) of the normalised targets (R&W Eq. 2.30, Alg. 2.1 line 8); −∞ where
+        K is not positive definite.
 
         With ``eval_gradient``, also return d/d log θ, θ = (σ_f², l, σ_n²) (R&W Eq. 5.9).
         At the fitted θ without the gradient it is O(n), from the model's own factor.
         """
         n = self.n
-        if theta is None and not eval_gradient and n > 0 and self._factor_theta == (self.signal_var, self.lengthscale, self.noise_var):
-            return float(-0.5 * self.y_ @ self.alpha_ - np.sum(np.log(np.diag(self.L_))) - 0.5 * n * _LOG_2PI)
-        if theta is None:
-            theta = self.theta
-        sf2, ell, sn2 = np.exp(theta)
         if n == 0:
             return (0.0, np.zeros(3)) if eval_gradient else 0.0
-        D2 = sq_dist(self.X_, self.X_)
-        Kf = sf2 * np.exp(D2 * (-0.5 / (ell * ell)))
-        K = Kf.copy()
-        K[np.diag_indices_from(K)] += sn2
-        try:
-            L = robust_cholesky(K)
-        except np.linalg.LinAlgError:
-            return (-np.inf, np.zeros(3)) if eval_gradient else -np.inf
-        alpha = solve_triangular(L.T, solve_triangular(L, self.y_, lower=True), lower=False)
-        lml = -0.5 * self.y_ @ alpha - np.sum(np.log(np.diag(L))) - 0.5 * n * _LOG_2PI
-        if not eval_gradient:
-            return float(lml)
-        # ½ tr((α α^T − K^{-1}) dK/dθ_j); K^{-1} from the factor by LAPACK's potri (a third of
-        # the work of two triangular solves against the identity)
-        Kinv, info = dpotri(L, lower=1)
-        if info != 0:
-            return -np.inf, np.zeros(3)
-        Kinv = np.tril(Kinv) + np.tril(Kinv, -1).T
-        W = np.outer(alpha, alpha) - Kinv
-        WK = W * Kf
-        grad = 0.5 * np.array(
-            [
-                np.sum(WK),  # dK/dlog σ_f² = K_f
-                np.sum(WK * D2) / (ell * ell),  # dK/dlog l = K_f ∘ D² / l²
-                sn2 * np.trace(W),  # dK/dlog σ_n² = σ_n² I
-            ]
-        )
-        return float(lml), grad
+        if theta is None and not eval_gradient and self._factor_is_current():
+            return float(-0.5 * self.y_ @ self.alpha_ - np.sum(np.log(np.diag(self.L_))) - 0.5 * n * _LOG_2PI)
+        lml, grad, _ = self._objective(self.theta if theta is None else np.asarray(theta, dtype=float), sq_dist(self.X_, self.X_))
+        return (lml, grad) if eval_gradient else lml
+
+    def _factor_is_current(self) -> bool:
+        """Whether L_ and α were made with the current hyperparameters."""
+        return self._factor_theta == (self.signal_var, self.lengthscale, self.noise_var)
 
     def _objective(self, theta: np.ndarray, D2: np.ndarray, keep_above: float = -np.inf) -> tuple[float, np.ndarray, tuple | None]:
-        """The LML and its gradient in log θ, as :meth:`log_marginal_likelihood`, for the
-        optimiser: LAPACK called directly, no jitter (a failed factorisation is −∞), and the
-        gradient in O(n²) passes besides the inverse. Also returns (L, α) if the LML exceeds
-        `keep_above` (else None).
+        """The LML and its gradient in log θ: LAPACK called directly, no jitter (a failed
+        factorisation is −∞), and the gradient in O(n²) passes besides the inverse. Also returns
+        (L, α) if the LML exceeds `keep_above` (else None), for the optimiser.
 
         With α = K^{-1} y and K = K_f + σ_n² I:
         d/dlog σ_f² = ½ (α^T K_f α − tr(K^{-1} K_f)) = ½ (α^T y − σ_n² α^T α − n + σ_n² tr K^{-1}),

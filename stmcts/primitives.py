@@ -14,6 +14,7 @@ from functools import cached_property
 import numpy as np
 
 from stmcts.dubins import DubinsPath, shortest_path
+from stmcts.gp import se_kernel
 
 
 def endpoint_angles(count: int, divisions: int) -> np.ndarray:
@@ -73,9 +74,24 @@ class PrimitiveLibrary:
         return cls(tuple(paths), points, counts, ends)
 
     # -------------------------------------------------------------------------------------------
+    def kernel_blocks(self, lengthscale: float, signal_var: float) -> tuple[np.ndarray, np.ndarray]:
+        """The SE kernel's prior blocks, which only see distances, so the same at every pose:
+        K(X_k, X_k) (K, M, M) of each primitive, and pairs (K_b, M, K_a, M), K(X_b, X_a) with
+        primitive a placed at the end of b. Read-only; kept for the last hyperparameters asked
+        for (fixed for a whole mission by default)."""
+        key = (lengthscale, signal_var)
+        if self._kernel_memo.get("key") != key:
+            K, M, _ = self.points.shape
+            blocks = np.stack([se_kernel(p, p, lengthscale, signal_var) for p in self.points])
+            after = np.stack([self.place_points(end) for end in self.ends])  # (K_b, K_a, M, 2)
+            flat = se_kernel(self.points.reshape(-1, 2), after.reshape(-1, 2), lengthscale, signal_var)
+            pairs = flat.reshape(K, M, K, K, M)[np.arange(K), :, np.arange(K)]
+            blocks.flags.writeable = pairs.flags.writeable = False
+            self._kernel_memo.update(key=key, blocks=(blocks, pairs))
+        return self._kernel_memo["blocks"]
+
     @cached_property
-    def memo(self) -> dict:
-        """Arrays derived from the library, for whoever computes them (see rewards)."""
+    def _kernel_memo(self) -> dict:
         return {}
 
     @cached_property

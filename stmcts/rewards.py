@@ -17,8 +17,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dposv, dpotrf, dtrtri
 
-from stmcts.env import Grid, bilinear
-from stmcts.gp import GaussianProcess, robust_cholesky, se_kernel, sq_dist
+from stmcts.gp import GaussianProcess, robust_cholesky, se_kernel
 from stmcts.primitives import PrimitiveLibrary
 
 
@@ -83,9 +82,8 @@ class PathInformation:
     library: the motion primitives; ``points`` (K, M, 2) in the robot frame, padded past
         ``counts[k]``, and ``ends`` (K, 3), the pose each ends at.
 
-    The SE kernel only sees distances, so each primitive's own prior block K(X_k, X_k), and the
-    block K(X_b, X_a) between primitive b and a primitive a taken right after it, are the same
-    at every pose: they are computed once here, not once per node.
+    The prior blocks of the primitives are the same at every pose
+    (:meth:`PrimitiveLibrary.kernel_blocks`), so no node recomputes them.
 
     The search evaluates one primitive at a time (:meth:`single`): with ~6 points a primitive,
     the cost is numpy's and LAPACK's per-call overhead, so the calls go straight to LAPACK.
@@ -95,19 +93,10 @@ class PathInformation:
         self.noise_var = gp.noise_var
         self.out_scale = gp.y_scale_**2
         self.lengthscale, self.signal_var = gp.lengthscale, gp.signal_var
-        K, M, _ = library.points.shape
         self.counts = np.asarray(library.counts)
-        self.blocks, self.pairs = _prior_blocks(library, gp.lengthscale, gp.signal_var)
-        self.noise_eye = self.noise_var * np.eye(M)
+        self.blocks, self.pairs = library.kernel_blocks(gp.lengthscale, gp.signal_var)
+        self.noise_eye = self.noise_var * np.eye(library.points.shape[1])
         self.root = Conditioning(gp.X_, gp.inverse_factor(), np.zeros((0, gp.n)))  # shared, never written to
-
-    def _kernel(self, P: np.ndarray, X: np.ndarray) -> np.ndarray:
-        """se_kernel(P, X) with fewer temporaries (the search's hottest call)."""
-        d = sq_dist(P, X)
-        d *= -0.5 / (self.lengthscale * self.lengthscale)
-        np.exp(d, out=d)
-        d *= self.signal_var
-        return d
 
     def _arv(self, S: np.ndarray, B: np.ndarray) -> float:
         """tr Σ(X) − tr(Σ(X) − S B^{-1} S) = tr(S B^{-1} S) = sum(S ∘ B^{-1} S)   (Eq. 4),
@@ -116,7 +105,7 @@ class PathInformation:
 
     def _project(self, cond: Conditioning, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """V = L_P^{-1} K(P, X), as its data rows (n, m) and path rows (a, m)."""
-        Kp = self._kernel(cond.P, X)
+        Kp = se_kernel(cond.P, X, self.lengthscale, self.signal_var)
         return cond.LD @ Kp[: cond.LD.shape[0]], cond.H @ Kp
 
     def single(self, cond: Conditioning, k: int, X: np.ndarray) -> tuple[float, ArvFactors]:
@@ -161,26 +150,6 @@ class PathInformation:
         return self._arv(S, S + self.noise_eye[:m, :m])
 
 
-def _prior_blocks(library: PrimitiveLibrary, lengthscale: float, signal_var: float) -> tuple[np.ndarray, np.ndarray]:
-    """K(X_k, X_k) (K, M, M) of each primitive, and pairs (K_b, M, K_a, M): K(X_b, X_a) with
-    primitive a placed at the end of b, in b's frame. Kept on the library for the last
-    hyperparameters asked for (fixed for a whole mission by default)."""
-    key = (lengthscale, signal_var)
-    memo = library.memo.get("prior_blocks")
-    if memo is not None and memo[0] == key:
-        return memo[1]
-    local = library.points
-    K, M, _ = local.shape
-    blocks = np.stack([se_kernel(p, p, lengthscale, signal_var) for p in local])
-    after = np.stack([library.place_points(end) for end in library.ends])  # (K_b, K_a, M, 2)
-    flat = se_kernel(local.reshape(-1, 2), after.reshape(-1, 2), lengthscale, signal_var)
-    pairs = flat.reshape(K, M, K, K, M)[np.arange(K), :, np.arange(K)]
-    for a in (blocks, pairs):
-        a.flags.writeable = False  # shared by every decision
-    library.memo["prior_blocks"] = (key, (blocks, pairs))
-    return blocks, pairs
-
-
 def spd_cholesky(B: np.ndarray) -> np.ndarray:
     """Lower Cholesky factor of a small SPD matrix by LAPACK directly; jittered if it fails."""
     L, info = dpotrf(B, lower=1)
@@ -194,8 +163,3 @@ def spd_solve(B: np.ndarray, S: np.ndarray) -> np.ndarray:
         return x
     L = robust_cholesky(B)
     return solve_triangular(L.T, solve_triangular(L, S, lower=True), lower=False)
-
-
-def hotspot_reward(field: np.ndarray, grid: Grid, X: np.ndarray) -> float:
-    """Eq. (3): the mean of a field (the estimate, or a forecast of it) over the points X (m, 2)."""
-    return float(np.mean(bilinear(field, grid, X)))

@@ -79,17 +79,21 @@ def test_bilinear_exact_on_linear_fields_and_nodes():
     np.testing.assert_allclose(bilinear(field, g, P), field.ravel(), atol=1e-12)
 
 
-def test_tabulated_bilinear_is_the_same_interpolant():
+def test_bilinear_matches_scipy_with_edge_clamping():
+    from scipy.interpolate import RegularGridInterpolator
+
     g = Grid(-5, 5, 0.5)
     rng = np.random.default_rng(2)
     field = rng.standard_normal(g.shape)  # not linear: exercises the cross term
-    table = Bilinear(field, g)
-    q = rng.uniform(-7, 7, (300, 2))  # some outside the grid: edge clamping
+    ref = RegularGridInterpolator((g.axis, g.axis), field.T, method="linear")  # field is [iy, ix]
+    q = rng.uniform(-7, 7, (300, 2))  # some outside the grid: clamped to the nearest edge
     q[:4] = [[-5, -5], [5, 5], [5, -5], [0.25, 5]]  # corners and the last row
-    for chunk in np.split(q, 50):
-        assert table.mean(chunk) == pytest.approx(bilinear(field, g, chunk).mean(), rel=1e-12, abs=1e-12)
-        inner = np.clip(chunk, -5, 5)  # points promised inside: the same values without clamping
-        assert table.mean(inner, inside=True) == table.mean(inner)
+    expected = ref(np.clip(q, -5, 5))
+    np.testing.assert_allclose(bilinear(field, g, q), expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(bilinear(field, g, q.reshape(30, 10, 2)), expected.reshape(30, 10), rtol=1e-12, atol=1e-12)
+    table = Bilinear(field, g)
+    for chunk in np.split(q, 50):  # the search's mean over a primitive's points
+        assert table.mean(chunk) == pytest.approx(np.mean(ref(np.clip(chunk, -5, 5))), rel=1e-12, abs=1e-12)
     # a bilinear field xy is reproduced exactly between nodes
     P = g.points()
     xy = (P[:, 0] * P[:, 1]).reshape(g.shape)

@@ -6,11 +6,11 @@ import pytest
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
-from stmcts.env import Grid, Hotspot
+from stmcts.env import Bilinear, Grid, Hotspot
 from stmcts.gp import GaussianProcess
 from stmcts.predictor import advect, median_shift, predict
 from stmcts.primitives import PrimitiveLibrary
-from stmcts.rewards import PathInformation, arv, hotspot_reward
+from stmcts.rewards import PathInformation, arv
 
 ELL, SF2, SN2 = 4.0, 1.0, 0.05
 
@@ -105,7 +105,7 @@ def test_hotspot_reward_is_the_mean_over_the_path():
     f = Hotspot(30.0)(g.points(), np.zeros(2)).reshape(g.shape)
     X = np.array([[0.0, 0.0], [1.0, 1.0], [5.0, -2.0]])
     exact = Hotspot(30.0)(X, np.zeros(2)).mean()
-    assert hotspot_reward(f, g, X) == pytest.approx(exact, rel=2e-2)
+    assert Bilinear(f, g).mean(X) == pytest.approx(exact, rel=2e-2)
 
 
 def _centroid(field, grid):

@@ -109,7 +109,7 @@ class PathProblem:
     def _vector(self, X: np.ndarray, arv: float) -> tuple[float, ...]:
         if self._hotspot is None:
             return (arv,)
-        return (self._hotspot.mean(X, inside=True), arv)  # Eq. (3); the search takes valid primitives only
+        return (self._hotspot.mean(X), arv)  # Eq. (3)
 
     def step(self, state: RobotState, action: int) -> tuple[tuple[float, ...], RobotState]:
         r, factors, X = self.rewards(state, action)
@@ -123,30 +123,24 @@ class PathProblem:
         last step needs no conditioning of its own either: the ARV of primitive a right after
         primitive b comes from b's factors by one Schur complement (:meth:`arv_after`).
         """
-        info = self.info
         G = [0.0] * self.n_objectives
-        cond = state.cond
-        b, X_b, factors = -1, None, None  # the last primitive taken, its points and factors
         for j in range(depth):
             acts = self._all_actions if state.valid is self._all_valid else np.flatnonzero(state.valid)
             if acts.size == 0:
                 break
             a = int(acts[rng.integers(acts.size)])
-            X = state.placed(self.library, a)
-            if not self.condition_on_path:
-                value = info.single(cond, a, X)[0]
-            elif j == 0:
-                value, factors = info.single(cond, a, X)
-            elif j + 1 == depth:
-                value = info.arv_after(cond, factors, b, a, X)
+            if j > 0 and j + 1 == depth and self.condition_on_path:  # after b, given state.cond
+                X = state.placed(self.library, a)
+                r = self._vector(X, self.info.arv_after(state.cond, factors, b, a, X))
             else:
-                cond = info.extend(cond, factors, X_b)
-                value, factors = info.single(cond, a, X)
-            for i, v in enumerate(self._vector(X, value)):
+                r, factors, X = self.rewards(state, a)
+            for i, v in enumerate(r):
                 G[i] += v
-            b, X_b = a, X
             if j + 1 < depth:
-                state = self.state_at(self.library.end_pose(state.pose, a), cond)
+                cond = state.cond
+                if self.condition_on_path and j + 2 < depth:  # the next step is not the last
+                    cond = self.info.extend(cond, factors, X)
+                state, b = self.state_at(self.library.end_pose(state.pose, a), cond), a
         return G
 
 

@@ -114,14 +114,13 @@ class _Tree:
     """Node statistics in plain Python lists: with ~10 children a node, list and float
     arithmetic beats numpy's per-call overhead by far, and gives the same IEEE results."""
 
-    def __init__(self, n_actions: int, n_objectives: int, max_depth: int):
-        self.n_actions, self.n_objectives = n_actions, n_objectives
+    def __init__(self, n_objectives: int, max_depth: int):
+        self.n_objectives = n_objectives
         self.parent: list[int] = []
         self.depth: list[int] = []
         self.visits: list[int] = []
         self.returns: list[list[float]] = []  # cumulative return vectors r_k
         self.edge_reward: list[list[float]] = []
-        self.children: list[list[int]] = []  # child id per action, -1 if not expanded
         self.kids: list[list[int]] = []  # the expanded children, in action order
         self.action: list[int] = []  # the action that led to each node
         self.untried: list[list[int]] = []  # valid actions not yet expanded, pop() is random
@@ -135,16 +134,18 @@ class _Tree:
     def size(self) -> int:
         return len(self.parent)
 
-    def add(self, parent: int, state: Any, valid: np.ndarray, rng: np.random.Generator) -> int:
+    def add(self, parent: int, action: int, state: Any, valid: np.ndarray, rng: np.random.Generator) -> int:
+        """A new node reached from `parent` (−1: the root) by `action`."""
         i = len(self.parent)
         self.parent.append(parent)
         self.depth.append(self.depth[parent] + 1 if parent >= 0 else 0)
         self.visits.append(0)
         self.returns.append([0.0] * self.n_objectives)
         self.edge_reward.append([0.0] * self.n_objectives)
-        self.children.append([-1] * self.n_actions)
         self.kids.append([])
-        self.action.append(-1)
+        self.action.append(action)
+        if parent >= 0:
+            bisect.insort(self.kids[parent], i, key=self.action.__getitem__)
         acts = np.flatnonzero(valid)
         self.has_valid.append(acts.size > 0)
         self.untried.append(rng.permutation(acts).tolist())
@@ -214,10 +215,10 @@ def _select_child(tree: _Tree, node: int, params: SearchParams, rng: np.random.G
 
 
 def _final_action(tree: _Tree, params: SearchParams, rng: np.random.Generator) -> tuple[int, int]:
-    acts = [a for a, c in enumerate(tree.children[0]) if c >= 0]
-    if not acts:
+    nodes = tree.kids[0]
+    if not nodes:
         return -1, 0
-    nodes = [tree.children[0][a] for a in acts]
+    acts = [tree.action[c] for c in nodes]
     means = np.array(tree.returns)[nodes] / np.array(tree.visits)[nodes][:, None]
     front = pareto_front(means)
     if params.final is FinalRule.pareto_front:
@@ -239,8 +240,8 @@ def search(problem: Problem, root_state: Any, params: SearchParams, rng: np.rand
     action whenever the root has one.
     """
     D, K = problem.n_objectives, problem.n_actions
-    tree = _Tree(K, D, params.iterations + 1 + params.rollout_depth)
-    tree.add(-1, root_state, problem.valid(root_state), rng)
+    tree = _Tree(D, params.iterations + 1 + params.rollout_depth)
+    tree.add(-1, -1, root_state, problem.valid(root_state), rng)
     deadline = None
     if params.time_budget_ms is not None:
         deadline = time.perf_counter() + params.time_budget_ms / 1000.0
@@ -257,10 +258,7 @@ def search(problem: Problem, root_state: Any, params: SearchParams, rng: np.rand
         if tree.untried[node]:
             a = tree.untried[node].pop()
             r, state = problem.step(tree.states[node], a)
-            child = tree.add(node, state, problem.valid(state), rng)
-            tree.children[node][a] = child
-            tree.action[child] = a
-            bisect.insort(tree.kids[node], child, key=tree.action.__getitem__)
+            child = tree.add(node, a, state, problem.valid(state), rng)
             tree.edge_reward[child] = [float(v) for v in r]
             node = child
         max_depth = max(max_depth, tree.depth[node])
@@ -273,9 +271,9 @@ def search(problem: Problem, root_state: Any, params: SearchParams, rng: np.rand
     child_means = np.full((K, D), np.nan)
     child_visits = np.zeros(K, dtype=np.int64)
     child_rewards = np.full((K, D), np.nan)
-    for a, c in enumerate(tree.children[0]):
-        if c >= 0:
-            child_visits[a] = tree.visits[c]
-            child_means[a] = np.array(tree.returns[c]) / tree.visits[c]
-            child_rewards[a] = tree.edge_reward[c]
+    for c in tree.kids[0]:
+        a = tree.action[c]
+        child_visits[a] = tree.visits[c]
+        child_means[a] = np.array(tree.returns[c]) / tree.visits[c]
+        child_rewards[a] = tree.edge_reward[c]
     return SearchResult(action, front_size, done, tree.size, max_depth, child_means, child_visits, child_rewards)
