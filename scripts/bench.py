@@ -32,7 +32,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from stmcts.config import Config, PlannerConfig, PrimitivesConfig  # noqa: E402
-from stmcts.env import ForecastCurrent, Grid, Hotspot, RotatingUniformCurrent, Sensor, spawn_streams  # noqa: E402
+from stmcts.world.currents import RotatingUniformCurrent  # noqa: E402
+from stmcts.world.fields import Hotspot  # noqa: E402
+from stmcts.world.forecast import ForecastCurrent  # noqa: E402
+from stmcts.world.grid import Grid  # noqa: E402
+from stmcts.world.streams import spawn_streams  # noqa: E402
 from stmcts.gp import GaussianProcess  # noqa: E402
 from stmcts.mission import make_gp, make_library, make_planner  # noqa: E402
 from stmcts.planners import FinalRule, PlannerKind, RandomRollout, search  # noqa: E402
@@ -65,9 +69,9 @@ def mid_mission_state(cfg: Config, seed: int = 0):
         X.append(lib.place_points(pose, k))
         pose = lib.end_pose(pose, k)
     X = np.vstack(X)
-    y = Sensor(cfg.sensor.noise_std).observe(Hotspot(cfg.env.hotspot.variance)(X, mean), rng)
+    y = Hotspot(cfg.env.hotspot.variance)(X, mean) + cfg.sensor.noise_std * rng.standard_normal(X.shape[0])
     gp = make_gp(cfg).fit(X, y, optimize=cfg.gp.optimize)
-    fc = ForecastCurrent(RotatingUniformCurrent(), cfg.forecast.noise_std, grid, spawn_streams(seed)[0])
+    fc = ForecastCurrent(RotatingUniformCurrent(), grid, spawn_streams(seed)[0], cfg.forecast.noise_std)
     return make_planner(cfg, lib, grid, fc), gp, pose
 
 

@@ -15,6 +15,7 @@ from typing import Any, Optional
 
 from stmcts.planners import FinalRule, PlannerKind
 from stmcts.predictor import PredictorKind
+from stmcts.world.forecast import ForecastError
 
 
 class ConfigError(ValueError):
@@ -78,11 +79,19 @@ class EnvConfig:
 
 @dataclass
 class ForecastConfig:
-    # The paper's N(0, 0.2) read as variance 0.2: std = sqrt(0.2).
+    # The paper's N(0, 0.2) read as variance 0.2: std = sqrt(0.2) [m per time step], per component.
     noise_std: float = 0.4472135954999579
+    # cell: i.i.d. per grid cell and step (the paper's literal reading); field: a smooth Gaussian
+    # random field with correlation length error_lengthscale; bias: one vector per step.
+    error: ForecastError = ForecastError.cell
+    error_lengthscale: float = 30.0  # [m], field only
+    error_persistence: float = 0.0  # AR(1) ρ between steps, marginal std kept; 0: independent steps
 
     def __post_init__(self) -> None:
         _check(_finite(self.noise_std) and self.noise_std >= 0, "forecast.noise_std", self.noise_std, "must be a finite number >= 0")
+        _positive("forecast.error_lengthscale", self.error_lengthscale)
+        p = self.error_persistence
+        _check(_finite(p) and 0 <= p < 1, "forecast.error_persistence", p, "a number in [0, 1)")
 
 
 @dataclass

@@ -15,10 +15,12 @@ from typing import Callable
 import numpy as np
 
 from stmcts.config import Config, CurrentKind
-from stmcts.env import (
-    STREAM_PLANNER, STREAM_SENSOR, STREAM_FORECAST, ForecastCurrent, Grid, Hotspot, RotatingUniformCurrent,
-    Sensor, VortexCurrent, advance, rmse, spawn_streams,
-)
+from stmcts.world.currents import RotatingUniformCurrent, VortexCurrent
+from stmcts.world.fields import Hotspot, advance
+from stmcts.world.forecast import ForecastCurrent
+from stmcts.world.grid import Grid, rmse
+from stmcts.world.sensor import Sensor
+from stmcts.world.streams import STREAM_FORECAST, STREAM_PLANNER, STREAM_SENSOR, spawn_streams
 from stmcts.gp import Bounds, GaussianProcess
 from stmcts.planners import SELECTION, Planner, PlannerKind, SearchParams
 from stmcts.primitives import PrimitiveLibrary
@@ -43,6 +45,11 @@ def make_current(cfg: Config):
     if c.kind is CurrentKind.rotating:
         return RotatingUniformCurrent(speed=c.speed, period=c.period)
     return VortexCurrent(omega=2.0 * np.pi / c.period, max_speed=c.max_speed)
+
+
+def make_forecast(cfg: Config, current, grid: Grid, stream: np.random.SeedSequence) -> ForecastCurrent:
+    f = cfg.forecast
+    return ForecastCurrent(current, grid, stream, f.noise_std, f.error, f.error_lengthscale, f.error_persistence)
 
 
 def make_gp(cfg: Config) -> GaussianProcess:
@@ -96,12 +103,11 @@ def run_mission(
     grid = Grid(lo, hi, cfg.env.grid_spacing)
     grid_pts = grid.points()
     ss = spawn_streams(cfg.seed)
-    sensor_rng = np.random.Generator(np.random.PCG64(ss[STREAM_SENSOR]))
     planner_rng = np.random.Generator(np.random.PCG64(ss[STREAM_PLANNER]))
     current = make_current(cfg)
-    forecast = ForecastCurrent(current, cfg.forecast.noise_std, grid, ss[STREAM_FORECAST])
+    forecast = make_forecast(cfg, current, grid, ss[STREAM_FORECAST])
     hotspot = Hotspot(cfg.env.hotspot.variance)
-    sensor = Sensor(cfg.sensor.noise_std)
+    sensor = Sensor(cfg.sensor.noise_std, ss[STREAM_SENSOR])
     library = make_library(cfg)
     planner = make_planner(cfg, library, grid, forecast)
     gp = make_gp(cfg)
@@ -139,7 +145,7 @@ def run_mission(
                 pose = library.end_pose(pose, k)
                 r = result.child_rewards[k]
                 reward = r if r.size == 2 else np.array([np.nan, r[0]])
-            y = sensor.observe(hotspot(X, mean), sensor_rng)
+            y = sensor.observe(hotspot(X, mean), t, s)
             if cfg.gp.window is None and not cfg.gp.optimize:
                 gp.update(X, y)  # every sample kept, θ fixed: a rank-m update of the factor
             else:

@@ -399,7 +399,8 @@ def animate(folder: Path, path: Path, spacing: float = 2.0, fps: int = 6) -> Pat
     import pandas as pd
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    from stmcts.env import Grid, Hotspot
+    from stmcts.world.fields import Hotspot
+    from stmcts.world.grid import Grid
 
     cfg = _run_config(folder)
     lo, hi = cfg["env"]["bounds"]

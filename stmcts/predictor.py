@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from stmcts.env import Grid, bilinear
+from stmcts.world.grid import Grid, bilinear
 
 
 class PredictorKind(StrEnum):

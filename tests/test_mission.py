@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from stmcts.config import Config, MissionConfig, PlannerConfig
-from stmcts.env import ForecastCurrent, Grid, RotatingUniformCurrent, spawn_streams
+from stmcts.world.fields import Hotspot
 from stmcts.io import tables
 from stmcts.mission import run_mission
 from stmcts.planners import FinalRule, PlannerKind
@@ -30,16 +30,27 @@ def test_same_seed_same_results(kind):
     assert not a["samples"]["value"].equals(c["samples"]["value"])
 
 
-def test_planners_share_truth_and_forecast_for_a_seed():
+def test_planners_share_truth_and_the_noise_of_every_sample_for_a_seed():
+    """Common random numbers: the i-th sample of action s at step t carries the same sensor
+    noise under every planner, although the planners sample in different places."""
     runs = {k: tables(run_mission(cfg_for(k, seed=2))) for k in ("uct", "pareto", "mpts")}
     ref = runs["uct"]["metrics"][["hotspot_x", "hotspot_y"]]
+    noise = {}
+    for k, t in runs.items():
+        pd.testing.assert_frame_equal(t["metrics"][["hotspot_x", "hotspot_y"]], ref)
+        s = t["samples"].copy()
+        centre = t["metrics"].set_index("step").loc[s["step"], ["hotspot_x", "hotspot_y"]].to_numpy()
+        truth = [Hotspot()(xy, c) for xy, c in zip(s[["x", "y"]].to_numpy(), centre)]
+        s["noise"] = s["value"].to_numpy() - np.array(truth)
+        s["i"] = s.groupby(["step", "action"]).cumcount()
+        noise[k] = s.set_index(["step", "action", "i"])
     for k in ("pareto", "mpts"):
-        pd.testing.assert_frame_equal(runs[k]["metrics"][["hotspot_x", "hotspot_y"]], ref)
-    # the forecast noise of a time step is a function of the seed and t only
-    g = Grid()
-    f1 = ForecastCurrent(RotatingUniformCurrent(), 0.45, g, spawn_streams(2)[0])
-    f2 = ForecastCurrent(RotatingUniformCurrent(), 0.45, g, spawn_streams(2)[0])
-    np.testing.assert_array_equal(f1.noise(7), f2.noise(7))
+        common = noise["uct"].index.intersection(noise[k].index)
+        assert len(common) >= 0.8 * len(noise[k])
+        a, b = noise["uct"].loc[common], noise[k].loc[common]
+        moved = (a["x"] != b["x"]) | (a["y"] != b["y"])
+        assert moved.sum() > 10  # the planners did sample in different places
+        np.testing.assert_allclose(a["noise"], b["noise"], rtol=0, atol=1e-15)
 
 
 def test_tables_have_the_documented_columns():

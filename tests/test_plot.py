@@ -84,7 +84,7 @@ def test_holm_matches_its_definition():
 def test_animation_rebuilds_the_logged_estimates(sweep, cli, tmp_path):
     """The GIF's estimates come from samples + logged hyperparameters; at the snapshot steps they
     must equal the estimates the mission itself saved."""
-    from stmcts.env import Grid
+    from stmcts.world.grid import Grid
     from stmcts.plot import _run_config, estimate_at_steps
 
     run = next(sweep.glob("*_mpts_seed1"))

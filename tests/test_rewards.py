@@ -6,7 +6,8 @@ import pytest
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
-from stmcts.env import Bilinear, Grid, Hotspot
+from stmcts.world.fields import Hotspot
+from stmcts.world.grid import Bilinear, Grid
 from stmcts.gp import GaussianProcess
 from stmcts.predictor import advect, median_shift, predict
 from stmcts.primitives import PrimitiveLibrary

@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from stmcts.env import Bilinear, Grid
+from stmcts.world.grid import Bilinear, Grid
 from stmcts.gp import GaussianProcess
 from stmcts.planners.search import FinalRule, Problem, RandomRollout, SearchParams, SearchResult, Selection, search
 from stmcts.predictor import PredictorKind, predict

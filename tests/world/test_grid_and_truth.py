@@ -1,10 +1,9 @@
 import numpy as np
 import pytest
 
-from stmcts.env import (
-    CALIBRATED_VARIANCE, ForecastCurrent, Grid, Hotspot, RotatingUniformCurrent, Sensor, VortexCurrent,
-    Bilinear, advance, bilinear, rmse, spawn_streams,
-)
+from stmcts.world.currents import RotatingUniformCurrent, VortexCurrent
+from stmcts.world.fields import CALIBRATED_VARIANCE, Hotspot, advance
+from stmcts.world.grid import Bilinear, Grid, bilinear, rmse
 
 
 def test_zero_estimate_rmse_matches_paper():
@@ -44,30 +43,6 @@ def test_current_shape_and_spatially_varying_field():
     assert v.shape == (7, 2)
     np.testing.assert_allclose(np.sum(v * xy, axis=1), 0, atol=1e-9)  # tangential
     assert not np.allclose(v[0], v[1])
-
-
-def test_forecast_noise_depends_on_seed_and_time_only():
-    grid = Grid(-10, 10, 1.0)
-    cur = RotatingUniformCurrent()
-    ss = spawn_streams(4)[0]
-    a = ForecastCurrent(cur, 0.5, grid, ss)
-    b = ForecastCurrent(cur, 0.5, grid, spawn_streams(4)[0])
-    b.noise(9)  # a different query order must not change anything
-    np.testing.assert_array_equal(a.on_grid(3), b.on_grid(3))
-    assert not np.array_equal(a.noise(3), a.noise(4))
-    c = ForecastCurrent(cur, 0.5, grid, spawn_streams(5)[0])
-    assert not np.array_equal(a.noise(3), c.noise(3))
-    eps = a.on_grid(3) - cur(3, grid.points()).reshape(*grid.shape, 2)
-    assert eps.std() == pytest.approx(0.5, rel=0.15)
-
-
-def test_sensor_same_seed_same_draws():
-    s = Sensor(1e-5)
-    truth = np.linspace(0, 1e-3, 50)
-    y1 = s.observe(truth, np.random.default_rng(spawn_streams(1)[1]))
-    y2 = s.observe(truth, np.random.default_rng(spawn_streams(1)[1]))
-    np.testing.assert_array_equal(y1, y2)
-    assert np.std(y1 - truth) == pytest.approx(1e-5, rel=0.3)
 
 
 def test_bilinear_exact_on_linear_fields_and_nodes():
