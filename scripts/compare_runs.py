@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 from scipy.stats import wilcoxon
 
-from stmcts.plot import load_runs
+from stmcts.report.load import load_runs
 
 TIMING = ["plan_seconds"]
 

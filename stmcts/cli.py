@@ -225,7 +225,7 @@ def _main(argv: list[str] | None) -> None:
         _one_blas_thread()
         run(rest)
     elif cmd == "plot":
-        from stmcts.plot import main as plot_main
+        from stmcts.report.plot import main as plot_main
 
         plot_main(rest)
     else:

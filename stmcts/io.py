@@ -18,11 +18,12 @@ import sys
 import tempfile
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from stmcts.mission import MissionLog
+if TYPE_CHECKING:  # the report reads files through this module and never imports the mission
+    from stmcts.mission import MissionLog
 
 TABLES = ("metrics", "trajectory", "samples", "snapshots")
 MANIFEST = "manifest.json"
@@ -44,7 +45,7 @@ def _umask() -> int:
 _FILE_MODE = 0o666 & ~_umask()
 
 
-def _atomic(path: Path, write) -> None:
+def atomic_write(path: Path, write) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
@@ -58,7 +59,7 @@ def _atomic(path: Path, write) -> None:
 
 
 def write_parquet(df, path: Path) -> None:
-    _atomic(path, lambda tmp: df.to_parquet(tmp, index=False))
+    atomic_write(path, lambda tmp: df.to_parquet(tmp, index=False))
 
 
 def write_json(obj: Any, path: Path) -> None:
@@ -67,7 +68,7 @@ def write_json(obj: Any, path: Path) -> None:
             json.dump(obj, f, indent=2, sort_keys=True, default=str)
             f.write("\n")
 
-    _atomic(path, write)
+    atomic_write(path, write)
 
 
 def tables(log: MissionLog, names: tuple[str, ...] = TABLES) -> dict[str, Any]:

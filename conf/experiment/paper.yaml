@@ -5,6 +5,10 @@
 defaults:
   - override /hydra/launcher: joblib
 
+# The paper's literal reading of Eq. (9): forecast noise i.i.d. per grid cell and time step.
+forecast:
+  error: cell
+
 hydra:
   mode: MULTIRUN
   sweeper:

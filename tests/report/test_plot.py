@@ -8,7 +8,7 @@ import pytest
 from scipy.stats import bootstrap
 
 from conftest import TINY
-from stmcts.plot import bootstrap_ci, holm
+from stmcts.report.stats import bootstrap_ci, holm
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +85,7 @@ def test_animation_rebuilds_the_logged_estimates(sweep, cli, tmp_path):
     """The GIF's estimates come from samples + logged hyperparameters; at the snapshot steps they
     must equal the estimates the mission itself saved."""
     from stmcts.world.grid import Grid
-    from stmcts.plot import _run_config, estimate_at_steps
+    from stmcts.report.animate import _run_config, estimate_at_steps
 
     run = next(sweep.glob("*_mpts_seed1"))
     cfg = _run_config(run)
@@ -108,9 +108,9 @@ def test_a_swept_numeric_key_groups_runs_and_draws_the_sensitivity_figure(cli, t
     r = cli(["plot", str(tmp_path / "sw"), "--out", str(tmp_path / "figs")])
     assert r.returncode == 0, r.stderr
     t = pd.read_csv(tmp_path / "figs" / "summary.csv")
-    assert sorted(t["group"].unique()) == ["forecast.noise_std=0.0", "forecast.noise_std=2.0"]
+    assert list(t["group"].unique()) == ["noise_std=0", "noise_std=2"]
     assert len(t) == 4 and set(t["n_seeds"]) == {2}
-    assert (tmp_path / "figs" / "sensitivity.png").stat().st_size > 0
+    assert (tmp_path / "figs" / "sensitivity_noise_std.png").stat().st_size > 0
 
 
 def test_plot_never_executes_what_it_reads(sweep, cli, tmp_path):
@@ -156,3 +156,27 @@ def test_compare_runs_finds_identical_and_changed_missions(sweep, tmp_path):
     assert table.loc["uct", "identical"] == 3 and table.loc["pareto", "identical"] == 2
     assert table.loc["uct", "p_rmse"] == 1.0  # no difference at all
     assert table.loc["pareto", "rmse_new"] > table.loc["pareto", "rmse_old"]
+
+
+def test_sweeps_that_differ_in_several_keys_plot_with_values_and_one_legend(cli, tmp_path):
+    """Two sweeps: one over the forecast noise, one with another current (noise at its default).
+    Groups show the actual value of a default; every numeric key swept with the others held
+    fixed gets a sensitivity figure; nothing crashes on the string-valued key."""
+    a = cli(["run", "-m", "planner=uct,mpts", "seed=0,1", "forecast.noise_std=0,2", *TINY, "hydra.sweep.dir=A"])
+    b = cli(["run", "-m", "planner=uct,mpts", "seed=0,1", "env.current.kind=vortex", *TINY, "hydra.sweep.dir=B"])
+    assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
+    r = cli(["plot", str(tmp_path / "A"), str(tmp_path / "B"), "--out", str(tmp_path / "figs")])
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    t = pd.read_csv(tmp_path / "figs" / "summary.csv")
+    assert sorted(t["group"].unique()) == [
+        "kind=rotating (default), noise_std=0",
+        "kind=rotating (default), noise_std=2",
+        "kind=vortex, noise_std=0.447 (default)",
+    ]
+    assert set(t["n_seeds"]) == {2}
+    assert (tmp_path / "figs" / "sensitivity_noise_std.png").exists()
+    from PIL import Image
+
+    with Image.open(tmp_path / "figs" / "rmse.png") as im:  # 3 panels in one row of a 3-column grid
+        w, h = im.size
+    assert w < 4000 and h > 300

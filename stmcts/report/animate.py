@@ -1,0 +1,97 @@
+"""A GIF of one mission, rebuilt from its run folder (samples and logged hyperparameters)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from stmcts.report.style import label, pyplot
+
+
+def _run_config(folder: Path) -> dict:
+    import yaml
+
+    return yaml.safe_load((folder / ".hydra" / "config.yaml").read_text())
+
+
+def estimate_at_steps(folder: Path, cfg: dict, points: np.ndarray):
+    """The GP estimate at the end of every step, rebuilt from samples.parquet and the logged
+    hyperparameters (the model is a deterministic function of its window of samples)."""
+    import pandas as pd
+
+    from stmcts.gp import GaussianProcess
+
+    metrics = pd.read_parquet(folder / "metrics.parquet").sort_values("step")
+    samples = pd.read_parquet(folder / "samples.parquet")
+    traj = pd.read_parquet(folder / "trajectory.parquet")
+    window = cfg["gp"]["window"]
+    actions = list(traj[["step", "action"]].itertuples(index=False, name=None))
+    for _, row in metrics.iterrows():
+        t = int(row["step"])
+        done = [a for a in actions if a[0] <= t]
+        keep = set(done[-window:] if window else done)
+        sel = samples[[(a, b) in keep for a, b in zip(samples["step"], samples["action"])]]
+        gp = GaussianProcess(row["lengthscale"], row["signal_var"], row["noise_var"], cfg["gp"]["normalize_y"],
+                             center_y=cfg["gp"]["center_y"])
+        gp.fit(sel[["x", "y"]].to_numpy(), sel["value"].to_numpy())
+        yield t, gp.predict_mean(points)
+
+
+def animate(folder: Path, path: Path, spacing: float = 2.0, fps: int = 6) -> Path:
+    """A GIF of one mission: truth and estimate, the robot's path, the hotspot's true path and
+    the peak of the field the planner's hotspot reward used (its forecast, for MPTS)."""
+    import pandas as pd
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    from stmcts.world.fields import Hotspot
+    from stmcts.world.grid import Grid
+
+    cfg = _run_config(folder)
+    lo, hi = cfg["env"]["bounds"]
+    grid = Grid(lo, hi, spacing)
+    pts = grid.points()
+    hotspot = Hotspot(cfg["env"]["hotspot"]["variance"])
+    metrics = pd.read_parquet(folder / "metrics.parquet").sort_values("step").reset_index(drop=True)
+    traj = pd.read_parquet(folder / "trajectory.parquet")
+    estimates = dict(estimate_at_steps(folder, cfg, pts))
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(5.6, 3.0))
+    truth0 = hotspot(pts, metrics.loc[0, ["hotspot_x", "hotspot_y"]].to_numpy(float)).reshape(grid.shape)
+    vmax = float(truth0.max())
+    ims, paths, robots, hs, peaks = [], [], [], [], []
+    for ax, title in zip(axes, ("truth", "estimate")):
+        ims.append(ax.imshow(truth0, origin="lower", extent=(lo, hi, lo, hi), cmap="viridis", vmin=0, vmax=vmax))
+        hs.append(ax.plot([], [], color="white", lw=0.7, ls=":")[0])
+        paths.append(ax.plot([], [], color="#4fc3f7", lw=0.8)[0])
+        robots.append(ax.plot([], [], marker="o", color="#ff5252", ms=4)[0])
+        peaks.append(ax.plot([], [], marker="x", color="#ffd54f", ms=6, mew=1.5, ls="")[0])
+        ax.set_title(title)
+        ax.set_xlabel("x [m]")
+    axes[0].set_ylabel("y [m]")
+    title = fig.suptitle("")
+    planner = metrics.loc[0, "planner"]
+
+    def frame(i):
+        row = metrics.loc[i]
+        t = int(row["step"])
+        truth = hotspot(pts, row[["hotspot_x", "hotspot_y"]].to_numpy(float)).reshape(grid.shape)
+        ims[0].set_data(truth)
+        ims[1].set_data(estimates[t].reshape(grid.shape))
+        past = traj[traj["step"] <= t]
+        last = past.iloc[-1] if len(past) else None
+        for k in range(2):
+            hs[k].set_data(metrics.loc[:i, "hotspot_x"], metrics.loc[:i, "hotspot_y"])
+            paths[k].set_data(past["x"], past["y"])
+            robots[k].set_data([row["robot_x"]], [row["robot_y"]])
+            if last is not None and np.isfinite(last.get("field_peak_x", np.nan)):
+                peaks[k].set_data([last["field_peak_x"]], [last["field_peak_y"]])
+        title.set_text(f"{label(planner)}, t={t}: RMSE {row['rmse']:.2e}, distance {row['distance']:.1f} m"
+                       + ("  (x: reward field peak)" if planner != "uct" else ""))
+        return [*ims, *hs, *paths, *robots, *peaks, title]
+
+    fig.tight_layout()
+    anim = FuncAnimation(fig, frame, frames=len(metrics), blit=False)
+    anim.save(path, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return path

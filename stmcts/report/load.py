@@ -1,0 +1,206 @@
+"""Finding run folders, reading them, and grouping runs by the settings that differ.
+
+A run's settings are its composed config (``.hydra/config.yaml``, flattened to dotted keys), so
+a group shows the actual value of every key that differs, defaults included. Runs written
+without that file fall back to their command-line overrides.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+#: Settings that never define a comparison group: the seed, where output goes, Hydra's own.
+IGNORED_PREFIXES = ("seed", "output.", "hydra.", "experiment")
+
+
+class PlotError(Exception):
+    """Nothing to plot; the message says why."""
+
+
+@dataclass
+class Run:
+    folder: Path
+    planner: str
+    seed: int
+    settings: dict[str, Any]  # dotted key -> value of the composed config
+    overridden: frozenset[str]  # dotted keys given on the command line
+    metrics: Any  # DataFrame
+    group: tuple[tuple[str, str], ...] = field(default=())  # (short key, value) of the differing settings
+    defaulted: frozenset[str] = frozenset()  # short keys of the group the run left at their default
+
+
+def flatten(node: Any, prefix: str = "") -> dict[str, Any]:
+    """{'a.b': value} for a nested dict; lists become tuples (hashable)."""
+    out: dict[str, Any] = {}
+    if isinstance(node, dict):
+        for k, v in node.items():
+            out.update(flatten(v, f"{prefix}{k}."))
+        return out
+    out[prefix[:-1]] = tuple(node) if isinstance(node, list) else node
+    return out
+
+
+def _parse_overrides(overrides: list) -> dict[str, str]:
+    out = {}
+    for o in overrides or []:
+        if isinstance(o, str) and "=" in o:
+            k, v = o.split("=", 1)
+            out[k.lstrip("+~")] = v
+    return out
+
+
+def _ignored(key: str) -> bool:
+    return key == "seed" or key.startswith(IGNORED_PREFIXES)
+
+
+def find_runs(paths: list[Path]) -> list[Path]:
+    """Run folders (those holding a manifest.json) under any of the paths."""
+    found = []
+    for p in paths:
+        p = Path(p)
+        if not p.exists():
+            raise PlotError(f"{p}: no such file or folder")
+        if (p / "manifest.json").is_file():
+            found.append(p)
+        else:
+            found.extend(sorted(m.parent for m in p.rglob("manifest.json")))
+    return sorted(set(found))
+
+
+def _settings(folder: Path, overrides: dict[str, str]) -> dict[str, Any]:
+    import yaml
+
+    try:
+        cfg = yaml.safe_load((folder / ".hydra" / "config.yaml").read_text())
+    except (OSError, yaml.YAMLError):
+        cfg = None
+    if not isinstance(cfg, dict):
+        return dict(overrides)
+    return flatten(cfg)
+
+
+def load_runs(paths: list[Path]) -> tuple[list[Run], list[str]]:
+    """Read every completed run; return them (grouped) and 'folder: reason' for the skipped."""
+    import pandas as pd
+
+    runs, skipped = [], []
+    for folder in find_runs(paths):
+        try:
+            manifest = json.loads((folder / "manifest.json").read_text())
+        except (OSError, ValueError) as e:
+            skipped.append(f"{folder}: unreadable manifest.json ({e.__class__.__name__})")
+            continue
+        status = manifest.get("status")
+        if status != "completed":
+            skipped.append(f"{folder}: status {status!r}, not completed")
+            continue
+        try:
+            metrics = pd.read_parquet(folder / "metrics.parquet")
+        except Exception as e:  # noqa: BLE001 - pyarrow raises many types for a corrupt file
+            skipped.append(f"{folder}/metrics.parquet: unreadable ({e.__class__.__name__})")
+            continue
+        if metrics.empty or not {"rmse", "distance", "step"} <= set(metrics.columns):
+            skipped.append(f"{folder}/metrics.parquet: missing rows or columns")
+            continue
+        overrides = _parse_overrides(manifest.get("overrides"))
+        runs.append(
+            Run(folder, str(manifest["planner"]), int(manifest["seed"]), _settings(folder, overrides),
+                frozenset(overrides), metrics)
+        )
+    assign_groups(runs)
+    return runs, skipped
+
+
+def _value_str(v: Any, precision: int) -> str:
+    if isinstance(v, float) and math.isfinite(v):
+        return f"{v:.{precision}g}"
+    if isinstance(v, tuple):
+        return "[" + ",".join(_value_str(x, precision) for x in v) + "]"
+    return "—" if v is None else str(v)
+
+
+def varying_keys(runs: list[Run]) -> list[str]:
+    """Settings that tell runs apart. A ``planner.*`` key counts only if it varies within one
+    planner (the planners' own defaults, like their final-action rule, are not a comparison);
+    any other key counts if it takes more than one value."""
+    missing = object()
+    keys = sorted({k for r in runs for k in r.settings if not _ignored(k)})
+    out = []
+    for k in keys:
+        if k.startswith("planner."):
+            per_planner: dict[str, set] = {}
+            for r in runs:
+                per_planner.setdefault(r.planner, set()).add(repr(r.settings.get(k, missing)))
+            if any(len(v) > 1 for v in per_planner.values()):
+                out.append(k)
+        elif len({repr(r.settings.get(k, missing)) for r in runs}) > 1:
+            out.append(k)
+    return out
+
+
+def short_names(keys: list[str]) -> dict[str, str]:
+    """The shortest dotted suffix of each key that no other key shares (forecast.noise_std ->
+    noise_std, unless sensor.noise_std is also among the keys)."""
+    out = {}
+    for k in keys:
+        parts = k.split(".")
+        for n in range(1, len(parts) + 1):
+            s = ".".join(parts[-n:])
+            if not any(o != k and (o == s or o.endswith("." + s)) for o in keys):
+                out[k] = s
+                break
+        else:
+            out[k] = k
+    return out
+
+
+def assign_groups(runs: list[Run]) -> None:
+    """Set each run's group: (short key, value) for every varying key, values printed with just
+    enough digits to tell them apart."""
+    keys = varying_keys(runs)
+    names = short_names(keys)
+    for r in runs:  # with an experiment preset, a key not on the command line may still be set
+        preset = any(k == "experiment" or k.startswith("experiment/") for k in r.overridden)
+        r.group = ()
+        r.defaulted = frozenset() if preset else frozenset(names[k] for k in keys if k not in r.overridden)
+    for k in keys:
+        values = {r.settings.get(k) for r in runs}
+        for precision in range(3, 18):
+            if len({_value_str(v, precision) for v in values}) == len(values):
+                break
+        for r in runs:
+            r.group = (*r.group, (names[k], _value_str(r.settings.get(k), precision)))
+    for r in runs:
+        r.group = tuple(r.group)
+
+
+def group_label(group: tuple[tuple[str, str], ...], defaulted: frozenset[str] = frozenset()) -> str:
+    """'noise_std=0.447 (default), error=field'; 'default' for the empty group."""
+    if not group:
+        return "default"
+    return ", ".join(f"{k}={v}" + (" (default)" if k in defaulted else "") for k, v in group)
+
+
+def group_labels(runs: list[Run]) -> dict[tuple, str]:
+    """The label of each group: a key is marked '(default)' if no run of the group set it."""
+    out: dict[tuple, frozenset[str] | None] = {}
+    for r in runs:
+        prev = out.get(r.group)
+        out[r.group] = r.defaulted if prev is None else prev & r.defaulted
+    return {g: group_label(g, d or frozenset()) for g, d in out.items()}
+
+
+def numeric_value(run: Run, short_key: str) -> float | None:
+    """The run's value of a group key as a number, or None if it is not one."""
+    for k, v in run.group:
+        if k == short_key:
+            try:
+                x = float(v)
+            except ValueError:
+                return None
+            return x if math.isfinite(x) else None
+    return None

@@ -1,0 +1,90 @@
+"""``stmcts plot PATH... [--out DIR] [--format png|pdf] [--animate RUN]``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from stmcts.report.load import PlotError, load_runs
+
+
+def _warn(msg: str) -> None:
+    print(f"stmcts plot: warning: {msg}", file=sys.stderr)
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    from stmcts.io import atomic_write
+
+    atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+
+
+def make_all(paths: list[Path], out: Path, fmt: str = "png") -> dict[str, Path]:
+    """Every table and figure for the runs under `paths`, written into `out`. A figure that
+    cannot be drawn from the data gets a warning naming it and the cause; the others are still
+    written."""
+    from stmcts.report import figures
+    from stmcts.report.stats import markdown, summary_table
+
+    runs, skipped = load_runs(paths)
+    for s in skipped:
+        _warn(f"skipped {s}")
+    if not runs:
+        raise PlotError("no readable completed runs under " + ", ".join(str(p) for p in paths))
+    out.mkdir(parents=True, exist_ok=True)
+    table = summary_table(runs)
+    files = {"summary_csv": out / "summary.csv", "summary_md": out / "summary.md"}
+    from stmcts.io import atomic_write
+
+    atomic_write(files["summary_csv"], lambda tmp: table.to_csv(tmp, index=False))
+    _atomic_text(files["summary_md"], markdown(table))
+
+    def draw(name: str, make) -> None:
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                result = make()
+            for w in caught:
+                _warn(str(w.message))
+            if result is not None:
+                files[name] = result
+        except Exception as e:  # noqa: BLE001 - one unplottable figure must not stop the others
+            _warn(f"no {name} figure: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+
+    draw("rmse", lambda: figures.series_figure(runs, "rmse", "RMSE of the estimate", out / f"rmse.{fmt}"))
+    draw("distance", lambda: figures.series_figure(runs, "distance", "robot–hotspot distance [m]", out / f"distance.{fmt}"))
+    draw("snapshots", lambda: figures.snapshot_figure(runs, out / f"snapshots.{fmt}"))
+    for key in figures.sensitivity_axes(runs):
+        safe = key.replace(".", "_").replace("/", "_")
+        draw(f"sensitivity_{safe}", lambda key=key, safe=safe: figures.sensitivity_figure(runs, key, out / f"sensitivity_{safe}.{fmt}"))
+    return files
+
+
+def main(argv: list[str]) -> None:
+    ap = argparse.ArgumentParser(prog="stmcts plot", description="Figures and tables from run or sweep folders.")
+    ap.add_argument("paths", nargs="+", type=Path, help="run folders and/or sweep folders")
+    ap.add_argument("--out", type=Path, default=None, help="output folder (default: <first path>/plots)")
+    ap.add_argument("--format", choices=("png", "pdf"), default="png", help="figure format (default png)")
+    ap.add_argument("--animate", type=Path, metavar="RUN", default=None, help="also write a GIF of this run folder")
+    args = ap.parse_args(argv)
+    out = args.out or (args.paths[0] / "plots")
+    try:
+        if args.animate is not None:
+            from stmcts.report.animate import animate
+
+            run = args.animate
+            if not (run / "manifest.json").is_file() or not (run / "samples.parquet").is_file():
+                raise PlotError(f"{run}: not a run folder (no manifest.json or samples.parquet)")
+            out.mkdir(parents=True, exist_ok=True)
+            try:
+                gif = animate(run, out / f"{run.resolve().name}.gif")
+            except Exception as e:  # noqa: BLE001 - unreadable YAML/parquet of one run: say which
+                raise PlotError(f"{run}: cannot animate ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})")
+            print(f"wrote {gif}")
+        files = make_all(args.paths, out, args.format)
+    except PlotError as e:
+        print(f"stmcts plot: error: {e}", file=sys.stderr)
+        raise SystemExit(2)
+    print(Path(files["summary_md"]).read_text(), end="")
+    print(f"wrote {', '.join(str(Path(f).name) for f in files.values())} to {out}")
