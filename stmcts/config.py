@@ -81,9 +81,11 @@ class EnvConfig:
 class ForecastConfig:
     # The paper's N(0, 0.2) read as variance 0.2: std = sqrt(0.2) [m per time step], per component.
     noise_std: float = 0.4472135954999579
-    # cell: i.i.d. per grid cell and step (the paper's literal reading); field: a smooth Gaussian
-    # random field with correlation length error_lengthscale; bias: one vector per step.
-    error: ForecastError = ForecastError.cell
+    # cell: i.i.d. per grid cell and step (the paper's literal reading, +experiment=paper);
+    # field: a smooth Gaussian random field with correlation length error_lengthscale; bias: one
+    # vector per step. Default field: measured, cell error averages out over the hotspot and
+    # barely moves its predicted centre, whatever noise_std is (docs/forecast-error.md).
+    error: ForecastError = ForecastError.field
     error_lengthscale: float = 30.0  # [m], field only
     error_persistence: float = 0.0  # AR(1) ρ between steps, marginal std kept; 0: independent steps
 
