@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any, Optional
 
-from stmcts.planners import FinalRule, PlannerKind
+from stmcts.planners import Backup, FinalRule, PlannerKind
 from stmcts.predictor import PredictorKind
 from stmcts.world.forecast import ForecastError
 
@@ -33,6 +33,10 @@ def _finite(x: float) -> bool:
 
 def _positive(key: str, value: float) -> None:
     _check(_finite(value) and value > 0, key, value, "must be a finite number > 0")
+
+
+MAX_LOOKAHEAD = 1000  # steps; each step of look-ahead keeps one forecast field (~0.4 MB on the paper's grid)
+MAX_HORIZON = 1000  # edges
 
 
 class CurrentKind(StrEnum):
@@ -147,16 +151,34 @@ class PlannerConfig:
     rollout_depth: int = 2
     exploration: float = 1.0  # UCT's c
     final: FinalRule = FinalRule.pareto_front
-    lookahead: str = "action_index"  # 'action_index' (the paper: τ = s) or a fixed integer
+    # 'action_index' (the paper: τ = s from the estimate), 'data_age' (to t + s from the time of
+    # the model's data), or a fixed integer τ
+    lookahead: str = "action_index"
     arv_condition_on_path: bool = True
     time_budget_ms: Optional[float] = None
+    # sum (the paper): a node's return sums the edges from its own down to the end of the rollout;
+    # horizon: every simulation covers `horizon` edges from the root (null: 1 + rollout_depth)
+    backup: Backup = Backup.sum
+    horizon: Optional[int] = None
+    # Values the search compares (normalised returns, UCB values) that differ by less than this
+    # are ties, broken by the planner's rng; 0: exact comparisons.
+    tie_tolerance: float = 1e-6
+    # Floor on the hotspot objective's span per edge, in units of sensor.noise_std: spreads of the
+    # (predicted) field below it are not worth steering for. 0: none (scale-free, the paper).
+    scale_floor: float = 0.0
 
     def __post_init__(self) -> None:
         _check(self.iterations >= 1, "planner.iterations", self.iterations, "an integer >= 1")
         _check(self.rollout_depth >= 0, "planner.rollout_depth", self.rollout_depth, "an integer >= 0")
         _check(_finite(self.exploration) and self.exploration >= 0, "planner.exploration", self.exploration, "a finite number >= 0")
         la = self.lookahead
-        _check(la == "action_index" or (la.isdigit() and int(la) >= 0), "planner.lookahead", la, "'action_index' or an integer >= 0")
+        _check(la in ("action_index", "data_age") or (la.isdigit() and int(la) <= MAX_LOOKAHEAD), "planner.lookahead", la,
+               f"'action_index', 'data_age' or an integer in [0, {MAX_LOOKAHEAD}]")
+        if self.horizon is not None:
+            _check(1 <= self.horizon <= MAX_HORIZON, "planner.horizon", self.horizon, f"null or an integer in [1, {MAX_HORIZON}]")
+        t = self.tie_tolerance
+        _check(_finite(t) and 0 <= t <= 0.01, "planner.tie_tolerance", t, "a number in [0, 0.01]")
+        _check(_finite(self.scale_floor) and self.scale_floor >= 0, "planner.scale_floor", self.scale_floor, "a finite number >= 0")
         if self.time_budget_ms is not None:
             _check(_finite(self.time_budget_ms) and self.time_budget_ms >= 0, "planner.time_budget_ms", self.time_budget_ms, "null or a finite number >= 0")
 

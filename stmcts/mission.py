@@ -65,9 +65,11 @@ def make_library(cfg: Config) -> PrimitiveLibrary:
 
 def make_planner(cfg: Config, library: PrimitiveLibrary, grid: Grid, forecast: ForecastCurrent) -> Planner:
     p = cfg.planner
+    hotspot_floor = p.scale_floor * cfg.sensor.noise_std  # per edge, in the field's units
     params = SearchParams(
         iterations=p.iterations, rollout_depth=p.rollout_depth, selection=SELECTION[p.kind], final=p.final,
-        exploration=p.exploration, time_budget_ms=p.time_budget_ms,
+        exploration=p.exploration, time_budget_ms=p.time_budget_ms, backup=p.backup, horizon=p.horizon,
+        tie_tolerance=p.tie_tolerance, span_floor=(hotspot_floor, 0.0) if p.kind is not PlannerKind.uct else (),
     )
     return Planner(
         kind=p.kind, params=params, library=library, grid=grid, bounds=tuple(cfg.env.bounds),
@@ -114,7 +116,8 @@ def run_mission(
 
     pose = np.array([*cfg.robot.start, cfg.robot.heading], dtype=float)
     mean = np.array(cfg.env.hotspot.mean0, dtype=float)
-    window: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=cfg.gp.window)
+    window: deque[tuple[np.ndarray, np.ndarray, int]] = deque(maxlen=cfg.gp.window)  # (X, y, step)
+    kept = [0.0, 0]  # with gp.window=null: sum of the samples' steps, and their number
     log = MissionLog(grid=grid)
     snapshot_steps = set(cfg.output.snapshot_steps)
     planner_name = str(cfg.planner.kind)
@@ -130,7 +133,12 @@ def run_mission(
         iterations = 0
         for s in range(cfg.mission.actions_per_step):
             tic = time.perf_counter()
-            decision = planner.plan(gp, pose, t, s, planner_rng)
+            if cfg.gp.window is None:
+                data_time = kept[0] / kept[1] if kept[1] else None
+            else:
+                n_kept = sum(w[0].shape[0] for w in window)
+                data_time = sum(w[2] * w[0].shape[0] for w in window) / n_kept if n_kept else None
+            decision = planner.plan(gp, pose, t, s, planner_rng, data_time=data_time)
             result = decision.result
             peak = decision.field_peak or (np.nan, np.nan)
             plan_seconds += time.perf_counter() - tic
@@ -146,10 +154,12 @@ def run_mission(
                 r = result.child_rewards[k]
                 reward = r if r.size == 2 else np.array([np.nan, r[0]])
             y = sensor.observe(hotspot(X, mean), t, s)
+            kept[0] += t * X.shape[0]
+            kept[1] += X.shape[0]
             if cfg.gp.window is None and not cfg.gp.optimize:
                 gp.update(X, y)  # every sample kept, θ fixed: a rank-m update of the factor
             else:
-                window.append((X, y))
+                window.append((X, y, t))
                 Xw = np.vstack([w[0] for w in window])
                 yw = np.concatenate([w[1] for w in window])
                 gp.fit(Xw, yw, optimize=cfg.gp.optimize and Xw.shape[0] > 0)

@@ -66,6 +66,29 @@ def pareto_front_small(U: list[list[float]]) -> list[int]:
     return _sweep_2d(sorted(rows, key=lambda i: (-U[i][0], -U[i][1])), U)
 
 
+def snap_ties(U: list[list[float]], tol: float) -> list[list[float]]:
+    """U with near-ties made exact, objective by objective: walking the values upwards, each
+    value within `tol` of the first value of its run is replaced by that value (NaN left as is).
+
+    The exact fronts of this module then treat values closer than `tol` as equal, so a last-bit
+    difference between two values (rounding) cannot decide dominance. A run is cut where a
+    value lies more than `tol` above the run's first value, so one run never spans more than
+    `tol`.
+    """
+    out = [list(row) for row in U]
+    if not U:
+        return out
+    for d in range(len(U[0])):
+        order = sorted((i for i in range(len(U)) if U[i][d] == U[i][d]), key=lambda i: U[i][d])
+        start = None
+        for i in order:
+            v = U[i][d]
+            if start is None or v - start > tol:
+                start = v
+            out[i][d] = start
+    return out
+
+
 def pareto_front(U: np.ndarray) -> np.ndarray:
     """Sorted row indices of the non-dominated rows of U (K, D), objectives maximised.
 

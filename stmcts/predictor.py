@@ -12,6 +12,7 @@ Two predictors:
 
 from __future__ import annotations
 
+import math
 from enum import StrEnum
 from typing import Callable
 
@@ -70,15 +71,23 @@ PREDICTORS: dict[PredictorKind, Callable[[np.ndarray, np.ndarray, Grid], np.ndar
 def predict(
     estimate: np.ndarray,
     velocity_at: Callable[[int], np.ndarray],
-    t0: int,
-    steps: int,
+    t0: float,
+    steps: float,
     grid: Grid,
     kind: PredictorKind = PredictorKind.median_shift,
 ) -> np.ndarray:
-    """f̂^{t0+steps}: `steps` applications of the predictor to the estimate at t0, the k-th
-    with the forecast velocity on the grid `velocity_at(t0 + k)` (ny, nx, 2)."""
+    """f̂ at time t0 + steps from the estimate at time t0, by the predictor applied once per
+    time step [k, k + 1] the interval crosses, with the forecast velocity on the grid
+    `velocity_at(k)` (ny, nx, 2) [m per step] times the fraction of that step inside the
+    interval. For integer t0 and steps: `steps` whole steps, the k-th with v̂(t0 + k)."""
     step = PREDICTORS[PredictorKind(kind)]
     field = np.asarray(estimate, dtype=float)
-    for k in range(steps):
-        field = step(field, velocity_at(t0 + k), grid)
+    t, end = float(t0), float(t0) + float(steps)
+    while t < end - 1e-9:
+        k = max(math.floor(t + 1e-9), 0)
+        nxt = min(float(k + 1), end)
+        frac = nxt - t
+        v = velocity_at(k)
+        field = step(field, v if frac == 1.0 else frac * v, grid)
+        t = nxt
     return field

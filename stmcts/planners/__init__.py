@@ -21,13 +21,15 @@ import numpy as np
 
 from stmcts.world.grid import Bilinear, Grid
 from stmcts.gp import GaussianProcess
-from stmcts.planners.search import FinalRule, Problem, RandomRollout, SearchParams, SearchResult, Selection, search
+from stmcts.planners.search import (
+    Backup, FinalRule, Problem, RandomRollout, SearchParams, SearchResult, Selection, search,
+)
 from stmcts.predictor import PredictorKind, predict
 from stmcts.primitives import PrimitiveLibrary, inside
 from stmcts.rewards import ArvFactors, Conditioning, PathInformation
 
 __all__ = [
-    "FinalRule", "PathProblem", "Planner", "PlannerKind", "Problem", "RandomRollout", "RobotState", "SearchParams",
+    "Backup", "FinalRule", "PathProblem", "Planner", "PlannerKind", "Problem", "RandomRollout", "RobotState", "SearchParams",
     "SearchResult", "Selection", "search",
 ]
 
@@ -144,11 +146,23 @@ class PathProblem:
         return G
 
 
-def lookahead_steps(lookahead: str | int, action_index: int) -> int:
-    """τ for the s-th action of a time step: s itself ('action_index', the paper) or a fixed int."""
+def lookahead_span(lookahead: str | int, t: int, action_index: int, data_time: float | None = None) -> tuple[float, float]:
+    """(start, steps) of the look-ahead for the s-th action of step t: the prediction starts from
+    the estimate at time `start` and runs `steps` steps of the forecast.
+
+    * 'action_index' (the paper): from t, τ = s steps, for a GP that holds only step t's data.
+    * 'data_age': the same target t + s, but from the time the model's data describe
+      (`data_time`, the mean step of its samples): with a window that still holds step t − 1's
+      samples, the estimate shows the hotspot where it was, and the prediction must first carry
+      it to t.
+    * an integer τ: from t, τ steps, for every action.
+    """
     if lookahead == "action_index":
-        return action_index
-    return int(lookahead)
+        return float(t), float(action_index)
+    if lookahead == "data_age":
+        start = float(t) if data_time is None else min(float(data_time), float(t))
+        return start, float(t + action_index) - start
+    return float(t), float(int(lookahead))
 
 
 @dataclass
@@ -168,28 +182,33 @@ class Planner:
     def __post_init__(self) -> None:
         self._grid_points = self.grid.points()
 
-    def hotspot_field(self, gp: GaussianProcess, t: int, action_index: int) -> np.ndarray | None:
+    def hotspot_field(self, gp: GaussianProcess, t: int, action_index: int, data_time: float | None = None) -> np.ndarray | None:
         """The field the hotspot reward averages: none (UCT), the estimate (Pareto MCTS), or the
-        estimate predicted τ steps ahead with the forecast current (MPTS)."""
+        estimate predicted ahead with the forecast current (MPTS; :func:`lookahead_span`)."""
         if self.kind is PlannerKind.uct:
             return None
         estimate = gp.predict_mean_grid(self.grid.axis)
         if self.kind is PlannerKind.pareto:
             return estimate
-        tau = lookahead_steps(self.lookahead, action_index)
-        if tau == 0:
+        start, steps = lookahead_span(self.lookahead, t, action_index, data_time)
+        if steps == 0:
             return estimate
         if self.forecast_on_grid is None:
             raise ValueError("MPTS needs a forecast current")
-        return predict(estimate, self.forecast_on_grid, t, tau, self.grid, self.predictor)
+        return predict(estimate, self.forecast_on_grid, start, steps, self.grid, self.predictor)
 
-    def problem(self, gp: GaussianProcess, t: int, action_index: int) -> PathProblem:
+    def problem(self, gp: GaussianProcess, t: int, action_index: int, data_time: float | None = None) -> PathProblem:
         info = PathInformation(gp, self.library)
-        field = self.hotspot_field(gp, t, action_index)
+        field = self.hotspot_field(gp, t, action_index, data_time)
         return PathProblem(self.library, self.bounds, info, field, self.grid, self.condition_on_path)
 
-    def plan(self, gp: GaussianProcess, pose: np.ndarray, t: int, action_index: int, rng: np.random.Generator) -> "Decision":
-        problem = self.problem(gp, t, action_index)
+    def plan(
+        self, gp: GaussianProcess, pose: np.ndarray, t: int, action_index: int, rng: np.random.Generator,
+        data_time: float | None = None,
+    ) -> "Decision":
+        """The action for the s-th move of step t; `data_time` is the mean step of the model's
+        samples (for ``lookahead='data_age'``)."""
+        problem = self.problem(gp, t, action_index, data_time)
         result = search(problem, problem.root(pose), self.params, rng)
         peak = None
         if problem.field is not None:  # where the (predicted) hotspot reward is highest, for plots

@@ -9,8 +9,28 @@ per-call overhead, with the same IEEE arithmetic. The problem supplies the rollo
 
 Reward scale. UCB assumes returns in [0, 1]. Each objective is therefore normalised by the
 running min and max of the returns backed up at the same depth in this search, so siblings,
-which are always compared at one depth, span the full range. The decision is invariant under
-multiplying an objective by a positive constant (or adding one); a test checks it.
+which are always compared at one depth, span the full range. The span has two floors:
+
+* ``span_floor`` (per objective, per edge, in the objective's own units): a spread of returns
+  smaller than that is not worth steering for, so it maps to less than [0, 1]. The planners
+  set it for the hotspot objective from the sensor's noise (``planner.scale_floor``); without it
+  the chain of normalisations is invariant to the data's amplitude, and an objective fitted to
+  pure sensor noise spans [0, 1] like a real hotspot.
+* ``tie_tolerance`` times the objective's magnitude there: a spread at the level of rounding
+  is no spread.
+
+Near-ties. Normalised means, UCB values and their Pareto fronts are compared with the relative
+tolerance ``tie_tolerance``: values closer than that are equal, and the tie is broken by the
+planner's rng. Rounding (another BLAS build, a reordered sum) then cannot decide a decision.
+With ``tie_tolerance=0`` and no floor the comparisons are exact, as in the paper.
+
+Backup. ``sum`` (the paper): each node adds the return from its own edge to the end of the
+rollout, so nodes with deeper subtrees sum more edges. ``horizon``: every simulation covers
+exactly ``horizon`` edges from the root (nodes at that depth are leaves, the rollout fills the
+rest), so all returns backed up at one depth sum the same number of edges.
+
+Without floors, the decision is invariant under multiplying an objective by a positive constant;
+a test checks it.
 """
 
 from __future__ import annotations
@@ -24,15 +44,18 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from stmcts.pareto import pareto_front, pareto_front_small
+from stmcts.pareto import pareto_front, pareto_front_small, snap_ties
 
-
-_LOG2 = math.log(2)
 
 
 class Selection(StrEnum):
     ucb1 = "ucb1"  # Eq. (11), scalar reward (UCT)
     pareto_ucb = "pareto_ucb"  # Eq. (5) + Pareto front + uniform pick (Pareto MCTS, MPTS)
+
+
+class Backup(StrEnum):
+    sum = "sum"  # the paper: edge rewards from the node's own edge to the end of the rollout
+    horizon = "horizon"  # a fixed number of edges from the root: returns of equal length per depth
 
 
 class FinalRule(StrEnum):
@@ -87,6 +110,13 @@ class SearchParams:
     final: FinalRule = FinalRule.pareto_front
     exploration: float = 1.0  # c in UCB1's c·sqrt(2 ln n / n_k)
     time_budget_ms: float | None = None
+    backup: Backup = Backup.sum
+    horizon: int | None = None  # edges from the root with Backup.horizon; None: 1 + rollout_depth
+    tie_tolerance: float = 1e-6  # relative; 0: exact comparisons (planner.tie_tolerance)
+    span_floor: tuple[float, ...] = ()  # per objective, per edge, in its units; () or 0: none
+
+    def horizon_edges(self) -> int:
+        return self.horizon if self.horizon is not None else 1 + self.rollout_depth
 
 
 @dataclass(frozen=True)
@@ -126,16 +156,18 @@ class _Tree:
         self.untried: list[list[int]] = []  # valid actions not yet expanded, pop() is random
         self.has_valid: list[bool] = []
         self.states: list[Any] = []
-        # Running min and max of the returns backed up at each depth, per objective.
+        # Running min and max of the returns backed up at each depth, per objective, and the
+        # most edges any of those returns summed.
         self.lo = [[math.inf] * n_objectives for _ in range(max_depth + 1)]
         self.hi = [[-math.inf] * n_objectives for _ in range(max_depth + 1)]
+        self.edges = [0] * (max_depth + 1)
 
     @property
     def size(self) -> int:
         return len(self.parent)
 
-    def add(self, parent: int, action: int, state: Any, valid: np.ndarray, rng: np.random.Generator) -> int:
-        """A new node reached from `parent` (−1: the root) by `action`."""
+    def add(self, parent: int, action: int, state: Any, valid: np.ndarray, rng: np.random.Generator, leaf: bool = False) -> int:
+        """A new node reached from `parent` (−1: the root) by `action`; a `leaf` is never expanded."""
         i = len(self.parent)
         self.parent.append(parent)
         self.depth.append(self.depth[parent] + 1 if parent >= 0 else 0)
@@ -147,37 +179,56 @@ class _Tree:
         if parent >= 0:
             bisect.insort(self.kids[parent], i, key=self.action.__getitem__)
         acts = np.flatnonzero(valid)
-        self.has_valid.append(acts.size > 0)
-        self.untried.append(rng.permutation(acts).tolist())
+        self.has_valid.append(acts.size > 0 and not leaf)
+        self.untried.append([] if leaf else rng.permutation(acts).tolist())
         self.states.append(state)
         return i
 
-    def normalised_means(self, kids: list[int], depth: int) -> list[list[float]]:
-        """Mean returns of kids, each objective mapped to [0, 1] by the min and max of the
-        returns seen at their depth (0 while that span is still empty)."""
-        lo, hi = self.lo[depth], self.hi[depth]
-        spans = [h - l for l, h in zip(lo, hi)]
-        out = []
-        for c in kids:
-            n = float(self.visits[c])
-            out.append([(r / n - l) / s if s > 0 else 0.0 for r, l, s in zip(self.returns[c], lo, spans)])
-        return out
-
-    def backup(self, node: int, G: list[float]) -> None:
+    def backup(self, node: int, G: list[float], rollout_edges: int) -> None:
         """Each node up to the root adds one visit and the return from its own edge down."""
+        edges = rollout_edges
         while node > 0:
             G = [g + e for g, e in zip(G, self.edge_reward[node])]
+            edges += 1
+            d = self.depth[node]
             ret = self.returns[node]
-            lo, hi = self.lo[self.depth[node]], self.hi[self.depth[node]]
+            lo, hi = self.lo[d], self.hi[d]
             for i, g in enumerate(G):
                 ret[i] += g
                 if g < lo[i]:
                     lo[i] = g
                 if g > hi[i]:
                     hi[i] = g
+            if edges > self.edges[d]:
+                self.edges[d] = edges
             self.visits[node] += 1
             node = self.parent[node]
         self.visits[0] += 1
+
+
+class _Scale:
+    """How the returns at one depth are mapped to [0, 1]: (r̄ − lo) / span per objective, the
+    span floored (module docstring); 0 where the span is 0."""
+
+    def __init__(self, tree: _Tree, depth: int, params: SearchParams):
+        self.lo = tree.lo[depth]
+        tol, floor = params.tie_tolerance, params.span_floor
+        spans = []
+        for i, (l, h) in enumerate(zip(self.lo, tree.hi[depth])):
+            s = h - l
+            if tol > 0.0:
+                s = max(s, tol * max(abs(l), abs(h)))
+            if floor and floor[i] > 0.0:
+                s = max(s, floor[i] * tree.edges[depth])
+            spans.append(s)
+        self.span = spans
+
+    def means(self, tree: _Tree, kids: list[int]) -> list[list[float]]:
+        out = []
+        for c in kids:
+            n = float(tree.visits[c])
+            out.append([(r / n - l) / s if s > 0 else 0.0 for r, l, s in zip(tree.returns[c], self.lo, self.span)])
+        return out
 
 
 def _pick(rng: np.random.Generator, best: list[int]) -> int:
@@ -185,32 +236,36 @@ def _pick(rng: np.random.Generator, best: list[int]) -> int:
     return best[int(rng.integers(len(best)))] if len(best) > 1 else best[0]
 
 
+def _top(values: list[float], tol: float) -> list[int]:
+    """Indices of the values within `tol` of the largest."""
+    top = max(values)
+    return [i for i, v in enumerate(values) if v >= top - tol]
+
+
+def _front(U: list[list[float]], tol: float) -> list[int]:
+    """Pareto front of the rows of U, values within `tol` of each other counted as equal."""
+    if tol > 0.0:
+        U = snap_ties(U, tol)
+    return pareto_front_small(U)
+
+
 def _select_child(tree: _Tree, node: int, params: SearchParams, rng: np.random.Generator) -> int:
     kids = tree.kids[node]
-    d = tree.depth[node] + 1
-    lo, hi, visits, returns = tree.lo[d], tree.hi[d], tree.visits, tree.returns
+    scale = _Scale(tree, tree.depth[node] + 1, params)
+    visits = tree.visits
     ln_n = math.log(max(float(visits[node]), 1.0))
+    means = scale.means(tree, kids)
     if params.selection is Selection.ucb1:
-        c, l0, s0 = params.exploration, lo[0], hi[0] - lo[0]
-        u = [((returns[k][0] / visits[k] - l0) / s0 if s0 > 0 else 0.0) + c * math.sqrt(2.0 * ln_n / visits[k]) for k in kids]
-        top = max(u)
-        best = [i for i, v in enumerate(u) if v == top]
-    elif tree.n_objectives == 2:  # the Pareto planners' case, unrolled
-        num = 4.0 * ln_n + _LOG2
-        l0, l1, s0, s1 = lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1]
-        U = []
-        for k in kids:
-            n, r = visits[k], returns[k]
-            b = math.sqrt(num / (2.0 * n))  # Eq. (5)
-            U.append((((r[0] / n - l0) / s0 if s0 > 0 else 0.0) + b, ((r[1] / n - l1) / s1 if s1 > 0 else 0.0) + b))
-        best = pareto_front_small(U)
+        c = params.exploration
+        u = [m[0] + c * math.sqrt(2.0 * ln_n / visits[k]) for m, k in zip(means, kids)]  # Eq. (11)
+        best = _top(u, params.tie_tolerance)
     else:
         num = 4.0 * ln_n + math.log(tree.n_objectives)
         U = []
-        for m, k in zip(tree.normalised_means(kids, d), kids):
-            b = math.sqrt(num / (2.0 * visits[k]))
+        for m, k in zip(means, kids):
+            b = math.sqrt(num / (2.0 * visits[k]))  # Eq. (5)
             U.append([v + b for v in m])
-        best = pareto_front_small(U)
+        best = _front(U, params.tie_tolerance)
     return kids[_pick(rng, best)]
 
 
@@ -219,17 +274,23 @@ def _final_action(tree: _Tree, params: SearchParams, rng: np.random.Generator) -
     if not nodes:
         return -1, 0
     acts = [tree.action[c] for c in nodes]
-    means = np.array(tree.returns)[nodes] / np.array(tree.visits)[nodes][:, None]
-    front = pareto_front(means)
+    tol, D = params.tie_tolerance, tree.n_objectives
+    scaled = _Scale(tree, 1, params).means(tree, nodes)
+    if tol > 0.0 or params.span_floor:
+        front = _front(scaled, tol)
+    else:  # exact, on the raw means (the paper)
+        front = pareto_front(np.array(tree.returns)[nodes] / np.array(tree.visits)[nodes][:, None]).tolist()
     if params.final is FinalRule.pareto_front:
         best = front
     elif params.final is FinalRule.most_visited:
-        v = np.array(tree.visits)[nodes]
-        best = np.flatnonzero(v == v.max())
+        v = [tree.visits[c] for c in nodes]
+        best = [i for i, x in enumerate(v) if x == max(v)]
+    elif D == 1 and tol == 0.0 and not params.span_floor:  # exact, on the raw means
+        best = _top([tree.returns[c][0] / tree.visits[c] for c in nodes], 0.0)
     else:
-        score = np.array(tree.normalised_means(nodes, 1)).sum(axis=1) if means.shape[1] > 1 else means[:, 0]
-        best = np.flatnonzero(score == score.max())
-    return acts[int(best[rng.integers(best.size)])], int(front.size)
+        best = _top([sum(m) for m in scaled], tol)
+    best = np.asarray(best)
+    return acts[int(best[rng.integers(best.size)])], len(front)
 
 
 def search(problem: Problem, root_state: Any, params: SearchParams, rng: np.random.Generator) -> SearchResult:
@@ -240,8 +301,9 @@ def search(problem: Problem, root_state: Any, params: SearchParams, rng: np.rand
     action whenever the root has one.
     """
     D, K = problem.n_objectives, problem.n_actions
-    tree = _Tree(D, params.iterations + 1 + params.rollout_depth)
-    tree.add(-1, -1, root_state, problem.valid(root_state), rng)
+    horizon = params.horizon_edges() if params.backup is Backup.horizon else None
+    tree = _Tree(D, params.iterations + 1 + params.rollout_depth if horizon is None else horizon)
+    tree.add(-1, -1, root_state, problem.valid(root_state), rng, leaf=horizon == 0)
     deadline = None
     if params.time_budget_ms is not None:
         deadline = time.perf_counter() + params.time_budget_ms / 1000.0
@@ -258,14 +320,16 @@ def search(problem: Problem, root_state: Any, params: SearchParams, rng: np.rand
         if tree.untried[node]:
             a = tree.untried[node].pop()
             r, state = problem.step(tree.states[node], a)
-            child = tree.add(node, a, state, problem.valid(state), rng)
+            leaf = horizon is not None and tree.depth[node] + 1 >= horizon
+            child = tree.add(node, a, state, problem.valid(state), rng, leaf=leaf)
             tree.edge_reward[child] = [float(v) for v in r]
             node = child
         max_depth = max(max_depth, tree.depth[node])
-        # 3. Simulation: rollout_depth random valid actions from the new node.
-        G = problem.rollout(tree.states[node], params.rollout_depth, rng)
+        # 3. Simulation: random valid actions from the new node (up to the horizon, if any).
+        depth = params.rollout_depth if horizon is None else max(0, horizon - tree.depth[node])
+        G = problem.rollout(tree.states[node], depth, rng) if depth > 0 else [0.0] * D
         # 4. Backpropagation.
-        tree.backup(node, [float(g) for g in G])
+        tree.backup(node, [float(g) for g in G], depth)
         done += 1
     action, front_size = _final_action(tree, params, rng)
     child_means = np.full((K, D), np.nan)
