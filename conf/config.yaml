@@ -1,8 +1,13 @@
-# The paper's experiment (Chen & Liu, Sec. V-A). Every key and its default lives in
-# stmcts/config.py; this file only picks the planner and lays out the output folders.
+# The paper's experiment (Chen & Liu, Sec. V-A). The fixed parts' keys and defaults live in
+# stmcts/config.py; the pluggable parts (planner, model, env.current, env.field) are chosen here
+# and in their config groups, each YAML naming its class with _target_.
 defaults:
   - schema
+  - env/current: rotating
+  - env/field: hotspot
   - planner: mpts
+  - model: window
+  - scenario: paper
   - _self_
 
 hydra:
@@ -10,8 +15,8 @@ hydra:
     name: stmcts
     chdir: false
   run:
-    dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${planner.kind}_seed${seed}
+    dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${hydra:runtime.choices.planner}_seed${seed}
   sweep:
     dir: outputs/sweeps/${now:%Y-%m-%d_%H-%M-%S}
     # job.num keeps two jobs from ever sharing a folder; planner and seed make it readable.
-    subdir: ${hydra.job.num}_${planner.kind}_seed${seed}
+    subdir: ${hydra.job.num}_${hydra:runtime.choices.planner}_seed${seed}

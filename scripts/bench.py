@@ -31,15 +31,20 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from stmcts.config import Config, PlannerConfig, PrimitivesConfig  # noqa: E402
+from stmcts.config import Config, PrimitivesConfig  # noqa: E402
 from stmcts.world.currents import RotatingUniformCurrent  # noqa: E402
-from stmcts.world.fields import Hotspot  # noqa: E402
+from stmcts.world.fields import hotspot_density  # noqa: E402
 from stmcts.world.forecast import ForecastCurrent  # noqa: E402
 from stmcts.world.grid import Grid  # noqa: E402
 from stmcts.world.streams import spawn_streams  # noqa: E402
 from stmcts.gp import GaussianProcess  # noqa: E402
-from stmcts.mission import make_gp, make_library, make_planner  # noqa: E402
-from stmcts.planners import FinalRule, PlannerKind, RandomRollout, search  # noqa: E402
+from stmcts.mission import make_gp, make_library  # noqa: E402
+from stmcts.planners import PlannerContext, RandomRollout, View, search  # noqa: E402
+from stmcts.planners.mpts import MPTS  # noqa: E402
+from stmcts.planners.pareto import ParetoMCTS  # noqa: E402
+from stmcts.planners.uct import UCT  # noqa: E402
+
+PLANNERS = {"uct": UCT, "pareto": ParetoMCTS, "mpts": MPTS}
 
 ROOT = Path(__file__).resolve().parents[1]
 ROWS: list[dict] = []
@@ -51,9 +56,7 @@ def row(section: str, name: str, value: float, unit: str, note: str = "") -> Non
 
 
 def planner_cfg(kind: str, **kw) -> Config:
-    final = FinalRule.best_mean if kind == "uct" else FinalRule.pareto_front
-    cfg = Config(planner=PlannerConfig(kind=PlannerKind(kind), final=final, **kw))
-    return cfg
+    return Config(planner=PLANNERS[kind](**kw))
 
 
 def mid_mission_state(cfg: Config, seed: int = 0):
@@ -62,17 +65,19 @@ def mid_mission_state(cfg: Config, seed: int = 0):
     lib = make_library(cfg)
     rng = np.random.default_rng(seed)
     pose = np.array([-12.0, -46.0, -0.3])
-    mean = np.array(cfg.env.hotspot.mean0)
+    mean = np.array([0.0, -50.0])
     X = []
     for _ in range(cfg.mission.actions_per_step):
         k = int(rng.choice(np.flatnonzero(lib.valid(pose, -75, 75))))
         X.append(lib.place_points(pose, k))
         pose = lib.end_pose(pose, k)
     X = np.vstack(X)
-    y = Hotspot(cfg.env.hotspot.variance)(X, mean) + cfg.sensor.noise_std * rng.standard_normal(X.shape[0])
-    gp = make_gp(cfg).fit(X, y, optimize=cfg.gp.optimize)
+    y = hotspot_density(X, mean) + cfg.sensor.noise_std * rng.standard_normal(X.shape[0])
+    gp = make_gp(cfg.gp).fit(X, y, optimize=cfg.gp.optimize)
     fc = ForecastCurrent(RotatingUniformCurrent(), grid, spawn_streams(seed)[0], cfg.forecast.noise_std)
-    return make_planner(cfg, lib, grid, fc), gp, pose
+    planner = cfg.planner
+    planner.reset(PlannerContext(lib, grid, (-75.0, 75.0), fc, fc.truth, cfg.sensor.noise_std, 60, 5))
+    return planner, gp, pose
 
 
 def iterations_per_second(cfg: Config, repeats: int, generic_rollout: bool = False) -> float:
@@ -84,12 +89,13 @@ def iterations_per_second(cfg: Config, repeats: int, generic_rollout: bool = Fal
     planner, gp, pose = mid_mission_state(cfg)
     rng = np.random.default_rng(1)
 
+    view = View(gp, pose, 0, 2)
+
     def plan():
-        if not generic_rollout:
-            return planner.plan(gp, pose, 0, 2, rng).result
-        problem = planner.problem(gp, 0, 2)
-        problem.rollout = types.MethodType(RandomRollout.rollout, problem)
-        return search(problem, problem.root(pose), planner.params, rng)
+        problem = planner.problem(view)
+        if generic_rollout:
+            problem.rollout = types.MethodType(RandomRollout.rollout, problem)
+        return search(problem, problem.root(pose), planner.search_params(), rng)
 
     plan()  # warm-up
     times = []
@@ -142,7 +148,7 @@ def bench_missions(quick: bool, tmp: Path) -> None:
     # Every sample kept: the GP grows by rank-m updates, but each ARV in the search is still
     # conditioned on all n samples, O(n² m) a primitive.
     for n_steps in (10,) if quick else (10, 20, 40, 60):
-        wall, rss = mission_subprocess(["planner=mpts", "seed=0", "gp.window=null", f"mission.steps={n_steps}"], tmp)
+        wall, rss = mission_subprocess(["planner=mpts", "seed=0", "model.window=null", f"mission.steps={n_steps}"], tmp)
         row("scaling", f"mpts gp.window=null, {n_steps} steps", wall, "s", f"peak RSS {rss:.0f} MB; every sample kept")
 
 
@@ -159,7 +165,7 @@ def bench_gp(quick: bool) -> None:
     for n in sizes:
         rng = np.random.default_rng(n)
         X = rng.uniform(-75, 75, (n, 2))
-        y = Hotspot()(X, np.array([0.0, -50.0])) + 1e-5 * rng.standard_normal(n)
+        y = hotspot_density(X, np.array([0.0, -50.0])) + 1e-5 * rng.standard_normal(n)
         y = y / np.sqrt(np.mean(y**2))  # both fit the same (scaled) targets
         reps = 1 if n >= 1000 else 3
 

@@ -20,7 +20,7 @@ import pandas as pd
 
 from stmcts.predictor import predict
 from stmcts.world.currents import RotatingUniformCurrent
-from stmcts.world.fields import Hotspot, advance
+from stmcts.world.fields import hotspot_density
 from stmcts.world.forecast import ForecastCurrent
 from stmcts.world.grid import Grid
 from stmcts.world.streams import STREAM_FORECAST, spawn_streams
@@ -46,16 +46,16 @@ def centroid(field: np.ndarray, grid: Grid) -> np.ndarray:
 
 
 def centre_errors(kw: dict, std: float, seeds: range, grid: Grid) -> dict[int, float]:
-    current, hotspot = RotatingUniformCurrent(), Hotspot()
+    current = RotatingUniformCurrent()
     sq = {tau: [] for tau in TAUS}
     for seed in seeds:
         fc = ForecastCurrent(current, grid, spawn_streams(seed)[STREAM_FORECAST], std, **kw)
         mean = np.array([0.0, -50.0])
         centres = [mean]
         for t in range(60 + max(TAUS)):
-            centres.append(advance(centres[-1], current, t))
+            centres.append(centres[-1] + current(t, centres[-1][None, :])[0])
         for t0 in range(0, 60, 5):
-            est = hotspot(grid.points(), centres[t0]).reshape(grid.shape)
+            est = hotspot_density(grid.points(), centres[t0]).reshape(grid.shape)
             field = est
             for tau in TAUS:  # one predictor step at a time: f̂^{t0+τ} from f̂^{t0+τ-1}
                 field = predict(field, fc.on_grid, t0 + tau - 1, 1, grid)

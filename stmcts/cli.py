@@ -37,12 +37,16 @@ _HYDRA_FLAGS_WITH_VALUE = {"--cfg", "-c", "--package", "-p", "--config-name", "-
 
 
 def _overrides(args: list[str]) -> tuple[list[str], bool]:
-    """Split Hydra's command line into (overrides, will_run_a_job)."""
+    """Split Hydra's command line into (overrides, will_run_a_job). A --config-dir becomes a
+    hydra.searchpath override, so that the pre-check composes with the user's configs too."""
     overrides, runs = [], True
-    skip = False
-    for a in args:
+    config_dirs = []
+    skip = None
+    for i, a in enumerate(args):
         if skip:
-            skip = False
+            if skip in ("--config-dir", "-cd"):
+                config_dirs.append(a)
+            skip = None
             continue
         if a in ("-m", "--multirun"):
             continue
@@ -51,9 +55,16 @@ def _overrides(args: list[str]) -> tuple[list[str], bool]:
         elif (flag := a.split("=")[0]) in _HYDRA_FLAGS_WITH_VALUE:
             if flag not in ("--config-dir", "-cd"):  # --cfg, --info, ...: print, don't run
                 runs = False
-            skip = "=" not in a  # the value is the next argument
+            elif "=" in a:
+                config_dirs.append(a.split("=", 1)[1])
+            skip = flag if "=" not in a else None  # the value is the next argument
         elif not a.startswith("-"):
             overrides.append(a)
+    if config_dirs:
+        from pathlib import Path
+
+        paths = ",".join(f"file://{Path(d).resolve()}" for d in config_dirs)
+        overrides.append(f"hydra.searchpath=[{paths}]")
     return overrides, runs
 
 
@@ -122,7 +133,7 @@ def validate_overrides(overrides: list[str]) -> None:
                     composed.append(compose("config", overrides=case))
                     to_config(composed[-1])
                 except (HydraException, OmegaConfBaseException, ConfigError) as e:
-                    _error(_describe(e))
+                    _error(_describe(e, lambda key, case=case: _compose_without(compose, case, key)))
             # each value of a swept plain key, set on the first composed case
             cfg = composed[0]
             for key, values in value_sweeps:
@@ -147,8 +158,18 @@ def _first_line(e: BaseException) -> str:
     return lines[0] if lines else type(e).__name__
 
 
-def _describe(e: BaseException) -> str:
-    """One line for a composition or validation error: the key, the value, what is allowed."""
+def _compose_without(compose, case: list[str], key: str):
+    """The config composed without the override of `key` (to look up what `key` sits in)."""
+    rest = [o for o in case if o.split("=", 1)[0].lstrip("+~") != key]
+    try:
+        return compose("config", overrides=rest)
+    except Exception:  # noqa: BLE001 - only for a better message
+        return None
+
+
+def _describe(e: BaseException, base_config=None) -> str:
+    """One line for a composition or validation error: the key, the value, what is allowed.
+    `base_config(key)` gives the config without the offending override, if known."""
     import re
 
     from hydra.errors import MissingConfigException
@@ -162,7 +183,7 @@ def _describe(e: BaseException) -> str:
     if m:
         from stmcts.config import unknown_key_message
 
-        return unknown_key_message(m.group(1))
+        return unknown_key_message(m.group(1), base_config(m.group(1)) if base_config else None)
     m = re.search(r"Error merging override (\S+)", text)
     if m and e.__cause__ is not None:
         return f"{m.group(1)}: {_first_line(e.__cause__)}"

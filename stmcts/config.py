@@ -1,84 +1,58 @@
-"""Configuration schemas (one dataclass per component), stored in Hydra's ConfigStore.
+"""Configuration: typed sections for the fixed parts, and config nodes for the pluggable ones.
 
-YAML files in ``conf/`` only select and override; every key, type and default lives here, and
-every range check is in a ``__post_init__`` that runs when :func:`to_config` converts the
-composed config to these objects. Errors are :class:`ConfigError`: one line naming the key, the
-bad value and what is allowed.
+The fixed parts (the grid, the forecast, the robot, the primitives, the sensor, the mission,
+the GP's hyperparameters, the output) are dataclasses stored in Hydra's ConfigStore; every key,
+type and default lives here, and every range check is in a ``__post_init__`` that runs when
+:func:`to_config` converts the composed config to these objects.
+
+The pluggable parts are config nodes ``{_target_: package.Class, **parameters}``, one YAML per
+option in their config group, built by :mod:`stmcts.components` (which checks their keys and
+values against the class's own fields):
+
+=================  ==============  =====================================================
+key                group           options shipped (conf/...)
+=================  ==============  =====================================================
+``planner``        planner         uct, pareto, mpts, greedy, lawnmower, oracle
+``model``          model           window (more in #13)
+``env.current``    env/current     rotating, vortex, double_gyre
+``env.field``      env/field       hotspot, two_hotspots, diffusing
+(the world)        scenario        paper, vortex, double_gyre, two_hotspots, diffusing
+=================  ==============  =====================================================
+
+Errors are :class:`ConfigError`: one line naming the key, the bad value and what is allowed.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import StrEnum
 from typing import Any, Optional
 
-from stmcts.planners import Backup, FinalRule, PlannerKind
-from stmcts.predictor import PredictorKind
+from stmcts.components import ConfigError, build, check, finite, nonnegative, positive
 from stmcts.world.forecast import ForecastError
 
+__all__ = ["Config", "ConfigError", "to_config", "validate"]
 
-class ConfigError(ValueError):
-    """A bad configuration value; the message is one line a user can act on."""
-
-
-def _check(ok: bool, key: str, value: Any, allowed: str) -> None:
-    if not ok:
-        raise ConfigError(f"{key}={value!r} is not allowed: {allowed}")
-
-
-def _finite(x: float) -> bool:
-    return isinstance(x, (int, float)) and math.isfinite(x)
-
-
-def _positive(key: str, value: float) -> None:
-    _check(_finite(value) and value > 0, key, value, "must be a finite number > 0")
-
-
-MAX_LOOKAHEAD = 1000  # steps; each step of look-ahead keeps one forecast field (~0.4 MB on the paper's grid)
-MAX_HORIZON = 1000  # edges
-
-
-class CurrentKind(StrEnum):
-    rotating = "rotating"  # the paper's uniform current turning once per period
-    vortex = "vortex"  # a steady, spatially varying solid-body vortex
-
-
-@dataclass
-class HotspotConfig:
-    mean0: list[float] = field(default_factory=lambda: [0.0, -50.0])
-    variance: float = 53.673  # σ² [m²]; gives the paper's all-zero RMSE of 2.55e-4
-
-    def __post_init__(self) -> None:
-        _check(len(self.mean0) == 2 and all(_finite(v) for v in self.mean0), "env.hotspot.mean0", self.mean0, "two finite numbers [x, y]")
-        _positive("env.hotspot.variance", self.variance)
-
-
-@dataclass
-class CurrentConfig:
-    kind: CurrentKind = CurrentKind.rotating
-    speed: float = 5.0  # [m per time step]
-    period: int = 60  # [time steps per revolution]
-    max_speed: float = 10.0  # vortex only: speed cap [m per time step]
-
-    def __post_init__(self) -> None:
-        _check(_finite(self.speed) and self.speed >= 0, "env.current.speed", self.speed, "must be a finite number >= 0")
-        _check(self.period >= 1, "env.current.period", self.period, "must be an integer >= 1")
-        _positive("env.current.max_speed", self.max_speed)
+MAX_GRID_CELLS = 4_000_000  # cells of the evaluation grid (2,001²): each field on it is 32 MB
 
 
 @dataclass
 class EnvConfig:
+    name: str = "paper"  # the scenario's name, for labels (set by conf/scenario/*.yaml)
     bounds: list[float] = field(default_factory=lambda: [-75.0, 75.0])  # the field is bounds² [m]
     grid_spacing: float = 1.0  # evaluation / prediction grid [m]
-    hotspot: HotspotConfig = field(default_factory=HotspotConfig)
-    current: CurrentConfig = field(default_factory=CurrentConfig)
+    current: Any = field(default_factory=lambda: {"_target_": "stmcts.world.currents.RotatingUniformCurrent"})
+    field: Any = field(default_factory=lambda: {"_target_": "stmcts.world.fields.GaussianHotspots"})
 
     def __post_init__(self) -> None:
         b = self.bounds
-        _check(len(b) == 2 and all(_finite(v) for v in b) and b[0] < b[1], "env.bounds", b, "[lo, hi] with finite lo < hi")
-        _positive("env.grid_spacing", self.grid_spacing)
-        _check(self.grid_spacing <= (b[1] - b[0]) / 2, "env.grid_spacing", self.grid_spacing, "at most half the field's width")
+        check(len(b) == 2 and all(finite(v) for v in b) and b[0] < b[1], "env.bounds", b, "[lo, hi] with finite lo < hi")
+        check(max(abs(b[0]), abs(b[1])) <= 1e6, "env.bounds", b, "within [-1e6, 1e6] m")
+        positive("env.grid_spacing", self.grid_spacing)
+        check(self.grid_spacing <= (b[1] - b[0]) / 2, "env.grid_spacing", self.grid_spacing, "at most half the field's width")
+        cells = (math.floor((b[1] - b[0]) / self.grid_spacing) + 1) ** 2
+        check(cells <= MAX_GRID_CELLS, "env.grid_spacing", self.grid_spacing,
+              f"a spacing that keeps the grid at most {MAX_GRID_CELLS:,} cells (this one has {cells:,})")
 
 
 @dataclass
@@ -94,10 +68,10 @@ class ForecastConfig:
     error_persistence: float = 0.0  # AR(1) ρ between steps, marginal std kept; 0: independent steps
 
     def __post_init__(self) -> None:
-        _check(_finite(self.noise_std) and self.noise_std >= 0, "forecast.noise_std", self.noise_std, "must be a finite number >= 0")
-        _positive("forecast.error_lengthscale", self.error_lengthscale)
+        nonnegative("forecast.noise_std", self.noise_std)
+        positive("forecast.error_lengthscale", self.error_lengthscale)
         p = self.error_persistence
-        _check(_finite(p) and 0 <= p < 1, "forecast.error_persistence", p, "a number in [0, 1)")
+        check(finite(p) and 0 <= p < 1, "forecast.error_persistence", p, "a number in [0, 1)")
 
 
 @dataclass
@@ -106,8 +80,8 @@ class RobotConfig:
     heading: float = 1.5707963267948966  # [rad]; north, i.e. not pointed at the hotspot
 
     def __post_init__(self) -> None:
-        _check(len(self.start) == 2 and all(_finite(v) for v in self.start), "robot.start", self.start, "two finite numbers [x, y]")
-        _check(_finite(self.heading), "robot.heading", self.heading, "a finite angle in radians")
+        check(len(self.start) == 2 and all(finite(v) for v in self.start), "robot.start", self.start, "two finite numbers [x, y]")
+        check(finite(self.heading), "robot.heading", self.heading, "a finite angle in radians")
 
 
 @dataclass
@@ -119,11 +93,11 @@ class PrimitivesConfig:
     sample_spacing: float = 0.5  # [m] between samples along a path
 
     def __post_init__(self) -> None:
-        _check(self.divisions >= 2, "primitives.divisions", self.divisions, "an integer >= 2")
-        _check(1 <= self.count < self.divisions, "primitives.count", self.count, f"an integer in [1, primitives.divisions={self.divisions})")
-        _positive("primitives.radius", self.radius)
-        _positive("primitives.turning_radius", self.turning_radius)
-        _positive("primitives.sample_spacing", self.sample_spacing)
+        check(2 <= self.divisions <= 360, "primitives.divisions", self.divisions, "an integer in [2, 360]")
+        check(1 <= self.count < self.divisions, "primitives.count", self.count, f"an integer in [1, primitives.divisions={self.divisions})")
+        positive("primitives.radius", self.radius)
+        positive("primitives.turning_radius", self.turning_radius)
+        positive("primitives.sample_spacing", self.sample_spacing)
 
 
 @dataclass
@@ -131,7 +105,7 @@ class SensorConfig:
     noise_std: float = 1e-5  # next to a peak density of 3e-3
 
     def __post_init__(self) -> None:
-        _check(_finite(self.noise_std) and self.noise_std >= 0, "sensor.noise_std", self.noise_std, "must be a finite number >= 0")
+        nonnegative("sensor.noise_std", self.noise_std)
 
 
 @dataclass
@@ -140,57 +114,12 @@ class MissionConfig:
     actions_per_step: int = 5
 
     def __post_init__(self) -> None:
-        _check(self.steps >= 1, "mission.steps", self.steps, "an integer >= 1")
-        _check(self.actions_per_step >= 1, "mission.actions_per_step", self.actions_per_step, "an integer >= 1")
-
-
-@dataclass
-class PlannerConfig:
-    kind: PlannerKind = PlannerKind.mpts
-    iterations: int = 200
-    rollout_depth: int = 2
-    exploration: float = 1.0  # UCT's c
-    final: FinalRule = FinalRule.pareto_front
-    # 'action_index' (the paper: τ = s from the estimate), 'data_age' (to t + s from the time of
-    # the model's data), or a fixed integer τ
-    lookahead: str = "action_index"
-    arv_condition_on_path: bool = True
-    time_budget_ms: Optional[float] = None
-    # sum (the paper): a node's return sums the edges from its own down to the end of the rollout;
-    # horizon: every simulation covers `horizon` edges from the root (null: 1 + rollout_depth)
-    backup: Backup = Backup.sum
-    horizon: Optional[int] = None
-    # Values the search compares (normalised returns, UCB values) that differ by less than this
-    # are ties, broken by the planner's rng; 0: exact comparisons.
-    tie_tolerance: float = 1e-6
-    # Floor on the hotspot objective's span per edge, in units of sensor.noise_std: spreads of the
-    # (predicted) field below it are not worth steering for. 0: none (scale-free, the paper).
-    scale_floor: float = 0.0
-
-    def __post_init__(self) -> None:
-        _check(self.iterations >= 1, "planner.iterations", self.iterations, "an integer >= 1")
-        _check(self.rollout_depth >= 0, "planner.rollout_depth", self.rollout_depth, "an integer >= 0")
-        _check(_finite(self.exploration) and self.exploration >= 0, "planner.exploration", self.exploration, "a finite number >= 0")
-        la = self.lookahead
-        _check(la in ("action_index", "data_age") or (la.isdigit() and int(la) <= MAX_LOOKAHEAD), "planner.lookahead", la,
-               f"'action_index', 'data_age' or an integer in [0, {MAX_LOOKAHEAD}]")
-        if self.horizon is not None:
-            _check(1 <= self.horizon <= MAX_HORIZON, "planner.horizon", self.horizon, f"null or an integer in [1, {MAX_HORIZON}]")
-        t = self.tie_tolerance
-        _check(_finite(t) and 0 <= t <= 0.01, "planner.tie_tolerance", t, "a number in [0, 0.01]")
-        _check(_finite(self.scale_floor) and self.scale_floor >= 0, "planner.scale_floor", self.scale_floor, "a finite number >= 0")
-        if self.time_budget_ms is not None:
-            _check(_finite(self.time_budget_ms) and self.time_budget_ms >= 0, "planner.time_budget_ms", self.time_budget_ms, "null or a finite number >= 0")
-
-
-@dataclass
-class PredictorConfig:
-    kind: PredictorKind = PredictorKind.median_shift
+        check(self.steps >= 1, "mission.steps", self.steps, "an integer >= 1")
+        check(self.actions_per_step >= 1, "mission.actions_per_step", self.actions_per_step, "an integer >= 1")
 
 
 @dataclass
 class GPConfig:
-    window: Optional[int] = 5  # model memory in actions; null keeps every sample
     # Refit (σ_f², l, σ_n²) by maximum likelihood after every action (the paper's reading).
     # Off by default: measured, it loses the hotspot for every planner (README, "Reading the
     # paper"); the initial values below are then the model's hyperparameters.
@@ -205,13 +134,11 @@ class GPConfig:
     noise_var_bounds: list[float] = field(default_factory=lambda: [1e-6, 10.0])
 
     def __post_init__(self) -> None:
-        if self.window is not None:
-            _check(self.window >= 1, "gp.window", self.window, "null or an integer >= 1")
         for key in ("lengthscale", "signal_var", "noise_var"):
-            _positive(f"gp.{key}", getattr(self, key))
+            positive(f"gp.{key}", getattr(self, key))
             lo_hi = getattr(self, f"{key}_bounds")
-            _check(
-                len(lo_hi) == 2 and all(_finite(v) for v in lo_hi) and 0 < lo_hi[0] <= lo_hi[1],
+            check(
+                len(lo_hi) == 2 and all(finite(v) for v in lo_hi) and 0 < lo_hi[0] <= lo_hi[1],
                 f"gp.{key}_bounds", lo_hi, "[lo, hi] with 0 < lo <= hi",
             )
 
@@ -234,20 +161,67 @@ class Config:
     primitives: PrimitivesConfig = field(default_factory=PrimitivesConfig)
     sensor: SensorConfig = field(default_factory=SensorConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
-    planner: PlannerConfig = field(default_factory=PlannerConfig)
-    predictor: PredictorConfig = field(default_factory=PredictorConfig)
+    planner: Any = field(default_factory=lambda: {"_target_": "stmcts.planners.mpts.MPTS"})
+    model: Any = field(default_factory=lambda: {"_target_": "stmcts.models.window.WindowModel"})
     gp: GPConfig = field(default_factory=GPConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
 
     def __post_init__(self) -> None:
-        _check(self.seed >= 0, "seed", self.seed, "an integer >= 0")
+        check(isinstance(self.seed, int) and 0 <= self.seed < 2**63, "seed", self.seed, "an integer in [0, 2^63)")
         lo, hi = self.env.bounds
         x, y = self.robot.start
-        _check(lo <= x <= hi and lo <= y <= hi, "robot.start", self.robot.start, f"a point inside env.bounds=[{lo}, {hi}]²")
-        mx, my = self.env.hotspot.mean0
-        _check(lo <= mx <= hi and lo <= my <= hi, "env.hotspot.mean0", self.env.hotspot.mean0, f"a point inside env.bounds=[{lo}, {hi}]²")
+        check(lo <= x <= hi and lo <= y <= hi, "robot.start", self.robot.start, f"a point inside env.bounds=[{lo}, {hi}]²")
         # Snapshot steps past the end of a shorter mission are simply not reached.
-        _check(all(s >= 0 for s in self.output.snapshot_steps), "output.snapshot_steps", self.output.snapshot_steps, "integers >= 0")
+        check(all(s >= 0 for s in self.output.snapshot_steps), "output.snapshot_steps", self.output.snapshot_steps, "integers >= 0")
+
+
+# ----------------------------------------------------------------------------------------------
+# The pluggable parts
+# ----------------------------------------------------------------------------------------------
+
+
+def build_planner(cfg: Config):
+    from stmcts.planners.protocol import Planner
+
+    return build(cfg.planner, "planner", Planner, "stmcts.planners.mpts.MPTS")
+
+
+def build_model(cfg: Config):
+    from stmcts.models.protocol import FieldModel
+
+    return build(cfg.model, "model", FieldModel, "stmcts.models.window.WindowModel")
+
+
+def build_current(cfg: Config):
+    from stmcts.world.currents import Current
+
+    return build(cfg.env.current, "env.current", Current, "stmcts.world.currents.RotatingUniformCurrent")
+
+
+def build_field(cfg: Config):
+    from stmcts.world.fields import Field
+
+    f = build(cfg.env.field, "env.field", Field, "stmcts.world.fields.GaussianHotspots")
+    lo, hi = cfg.env.bounds
+    centres = f.centres(f.initial())
+    for i, (x, y) in enumerate(centres):
+        check(lo <= x <= hi and lo <= y <= hi, "env.field", [float(x), float(y)],
+              f"hotspot {i}'s centre inside env.bounds=[{lo}, {hi}]²")
+    return f
+
+
+def validate(cfg: Config) -> None:
+    """Build every pluggable part once (construction only: cheap, nothing written), so that a
+    bad key or value fails here with one line, before anything runs."""
+    build_current(cfg)
+    build_field(cfg)
+    build_planner(cfg)
+    build_model(cfg)
+
+
+# ----------------------------------------------------------------------------------------------
+# From Hydra's composed config
+# ----------------------------------------------------------------------------------------------
 
 
 def register_configs() -> None:
@@ -259,31 +233,37 @@ def register_configs() -> None:
 
 
 def to_config(cfg: Any) -> Config:
-    """Convert a composed DictConfig to :class:`Config`, running every range check."""
+    """Convert a composed DictConfig to :class:`Config`, running every range check, and check
+    the pluggable parts (:func:`validate`)."""
     from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
     unknown = _unknown_keys(cfg, Config)
     if unknown:  # Hydra lets `+key=value` add keys even to a structured config
-        raise ConfigError(unknown_key_message(unknown[0]))
+        raise ConfigError("", message=unknown_key_message(unknown[0]))
     try:
         obj = OmegaConf.to_object(cfg)
-    except OmegaConfBaseException as e:  # type errors, missing values
-        raise ConfigError(_omegaconf_message(e)) from None
+    except OmegaConfBaseException as e:  # type errors, missing values, interpolations
+        raise ConfigError("", message=_omegaconf_message(e)) from None
     if not isinstance(obj, Config):
-        raise ConfigError("the composed config is not an stmcts Config")
+        raise ConfigError("", message="the composed config is not an stmcts Config")
+    validate(obj)
     return obj
 
 
-def unknown_key_message(dotted: str) -> str:
-    """'unknown key X; allowed: ...' listing the schema's keys beside X."""
+def unknown_key_message(dotted: str, composed: Any = None) -> str:
+    """'unknown key X; allowed: ...' listing the keys beside X: the schema's, or, inside a
+    pluggable part, its class's fields (looked up through `composed`'s ``_target_``)."""
     import dataclasses
 
     node: type = Config
     parts = dotted.split(".")
-    for p in parts[:-1]:
+    for i, p in enumerate(parts[:-1]):
         f = {f.name: f for f in dataclasses.fields(node)}.get(p)
         sub = f.default_factory() if f is not None and callable(f.default_factory) else None
+        if isinstance(sub, dict) and "_target_" in sub:  # a pluggable part: its class's fields
+            prefix = ".".join(parts[: i + 1])
+            return _unknown_part_key(dotted, prefix, composed)
         if not dataclasses.is_dataclass(sub):
             return f"unknown key '{dotted}'"
         node = type(sub)
@@ -292,8 +272,29 @@ def unknown_key_message(dotted: str) -> str:
     return f"unknown key '{dotted}'; allowed: {allowed}"
 
 
+def _unknown_part_key(dotted: str, prefix: str, composed: Any) -> str:
+    import dataclasses
+
+    from stmcts.components import import_target
+
+    target = None
+    if composed is not None:
+        from omegaconf import OmegaConf
+
+        target = OmegaConf.select(composed, f"{prefix}._target_", default=None)
+    try:
+        cls = import_target(target, f"{prefix}._target_") if target else None
+    except ConfigError:
+        cls = None
+    if cls is None or not dataclasses.is_dataclass(cls):
+        return f"unknown key '{dotted}'"
+    allowed = ", ".join(f"{prefix}.{f.name}" for f in dataclasses.fields(cls) if f.init)
+    return f"unknown key '{dotted}'; allowed: {allowed}"
+
+
 def _unknown_keys(node: Any, schema: type, prefix: str = "") -> list[str]:
-    """Dotted keys of a composed config that the dataclass schema does not define."""
+    """Dotted keys of a composed config that the dataclass schema does not define (the
+    pluggable parts' keys are checked against their own classes by :func:`validate`)."""
     import dataclasses
 
     fields = {f.name: f for f in dataclasses.fields(schema)}

@@ -347,6 +347,26 @@ class GaussianProcess:
         Ey = np.exp(c * (axis[:, None] - self.X_[:, 1]) ** 2)  # (ny, n)
         return (Ey * (self.signal_var * self.y_scale_ * self.alpha_)) @ Ex.T + self.y_mean_
 
+    def predict_var_grid(self, axis: np.ndarray, rows_per_block: int = 16) -> np.ndarray:
+        """Latent posterior variance on the square grid axis × axis, (ny, nx) [units of y²]:
+        σ_f² − |L^{-1} k(X, x)|², block by block of grid rows (the kernel rows come from the
+        same separable factors as :meth:`predict_mean_grid`). O(N² n²)."""
+        N = axis.size
+        s2 = self.y_scale_**2
+        if self.n == 0:
+            return np.full((N, N), self.signal_var * s2)
+        c = -0.5 / (self.lengthscale * self.lengthscale)
+        Ex = np.exp(c * (axis[:, None] - self.X_[:, 0]) ** 2)  # (nx, n)
+        Ey = np.exp(c * (axis[:, None] - self.X_[:, 1]) ** 2)  # (ny, n)
+        LinvT = self.inverse_factor().T * self.signal_var  # k = σ_f² e_x e_y
+        out = np.empty((N, N))
+        for r0 in range(0, N, rows_per_block):
+            rows = Ey[r0 : r0 + rows_per_block]  # (b, n)
+            K = (rows[:, None, :] * Ex[None, :, :]).reshape(-1, self.n)  # (b·nx, n)
+            V = K @ LinvT
+            out[r0 : r0 + rows.shape[0]] = (self.signal_var - np.einsum("ij,ij->i", V, V)).reshape(-1, N)
+        return np.maximum(out, 0.0) * s2
+
     def predict(self, Xs: np.ndarray, full_cov: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Posterior of latent f at Xs (m, 2): mean (m,) and variance (m,) or covariance (m, m).
 

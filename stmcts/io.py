@@ -142,10 +142,11 @@ def versions() -> dict[str, str]:
     return out
 
 
-def new_manifest(seed: int, planner: str, overrides: list[str]) -> dict[str, Any]:
+def new_manifest(seed: int, planner: str, overrides: list[str], baseline: bool = False) -> dict[str, Any]:
     return dict(
         status=Status.running,
         planner=planner,
+        baseline=baseline,
         seed=seed,
         overrides=overrides,
         command=sys.argv,

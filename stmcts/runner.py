@@ -54,23 +54,29 @@ class _Signals:
             raise _Interrupted(signum)
 
 
-def summary(cfg: Config, metrics, wall: float, folder: Path) -> str:
+def summary(cfg: Config, name: str, metrics, wall: float, folder: Path) -> str:
     r = np.asarray([m["rmse"] for m in metrics])
     d = np.asarray([m["distance"] for m in metrics])
     return (
-        f"{cfg.planner.kind} seed={cfg.seed}: mean RMSE {r.mean():.4g}, final RMSE {r[-1]:.4g}, "
+        f"{name} seed={cfg.seed}: mean RMSE {r.mean():.4g}, final RMSE {r[-1]:.4g}, "
         f"mean distance {d.mean():.1f} m, wall {wall:.1f} s -> {folder}"
     )
 
 
-def run_to_folder(cfg: Config, folder: Path, progress: bool = False, overrides: list[str] | None = None) -> dict:
-    """Run one mission writing its tables and manifest into `folder`; return the manifest."""
+def run_to_folder(
+    cfg: Config, folder: Path, progress: bool = False, overrides: list[str] | None = None, name: str | None = None,
+) -> dict:
+    """Run one mission writing its tables and manifest into `folder`; return the manifest.
+    `name` labels the planner (default: its class's ``name``)."""
     from stmcts import io
-    from stmcts.mission import run_mission
+    from stmcts.config import build_planner
+    from stmcts.mission import planner_name, run_mission
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    manifest = io.new_manifest(cfg.seed, str(cfg.planner.kind), overrides or [])
+    planner = build_planner(cfg)
+    name = name or planner_name(planner)
+    manifest = io.new_manifest(cfg.seed, name, overrides or [], baseline=bool(getattr(planner, "baseline", False)))
     io.write_json(manifest, folder / io.MANIFEST)
     start = time.perf_counter()
 
@@ -97,12 +103,12 @@ def run_to_folder(cfg: Config, folder: Path, progress: bool = False, overrides: 
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, signals.handler)
     try:
-        mlog = run_mission(cfg, on_step=on_step, progress=progress)
+        mlog = run_mission(cfg, on_step=on_step, progress=progress, name=name)
         with signals:
             if not (folder / "snapshots.parquet").exists():  # no snapshot step was reached
                 io.write_tables(mlog, folder, names=("snapshots",))
             wall = time.perf_counter() - start
-            manifest["summary"] = summary(cfg, mlog.metrics, wall, folder)
+            manifest["summary"] = summary(cfg, name, mlog.metrics, wall, folder)
             finish(io.Status.completed, state["steps"])
     except (_Interrupted, KeyboardInterrupt) as e:
         signum = e.signum if isinstance(e, _Interrupted) else signal.SIGINT
@@ -157,6 +163,7 @@ def run_job(dcfg) -> float:
         progress = (not multirun) and sys.stderr.isatty()
     folder = Path(hc.runtime.output_dir)
     overrides = list(hc.overrides.task)
+    name = str(hc.runtime.choices.get("planner") or "") or None
     done = _completed(folder, overrides) if cfg.output.resume else None
     if done is not None:
         log.info("%s already holds this completed run; skipped (output.resume=false reruns it)", folder)
@@ -168,9 +175,9 @@ def run_job(dcfg) -> float:
             from tqdm.contrib.logging import logging_redirect_tqdm
 
             with logging_redirect_tqdm():
-                manifest = run_to_folder(cfg, folder, progress=True, overrides=overrides)
+                manifest = run_to_folder(cfg, folder, progress=True, overrides=overrides, name=name)
         else:
-            manifest = run_to_folder(cfg, folder, overrides=overrides)
+            manifest = run_to_folder(cfg, folder, overrides=overrides, name=name)
     except MissionError as e:
         if multirun:  # Hydra records the failed job and carries on with the others
             raise

@@ -31,7 +31,7 @@ def test_run_writes_the_run_folder(cli, tmp_path):
 @pytest.mark.parametrize(
     "override, needle",
     [
-        ("planner=mptss", "planner=mptss is not an option; allowed: mpts, pareto, uct"),
+        ("planner=mptss", "planner=mptss is not an option; allowed: greedy, lawnmower, mpts, oracle, pareto, uct"),
         ("seed=abc", "seed=abc"),
         ("planner.iterations=0", "planner.iterations=0"),
         ("planner.iterations=-5", "planner.iterations=-5"),
@@ -41,16 +41,22 @@ def test_run_writes_the_run_folder(cli, tmp_path):
         ("primitives.turning_radius=0", "primitives.turning_radius=0"),
         ("robot.start=[100,0]", "robot.start"),
         ("forecast.noise_std=inf", "forecast.noise_std=inf"),
-        ("planner.iterationz=3", "unknown key 'planner.iterationz'; allowed: planner.kind, planner.iterations"),
-        ("+planner.bar=1", "unknown key 'planner.bar'; allowed: planner.kind"),
+        ("planner.iterationz=3", "unknown key 'planner.iterationz'; allowed: planner.iterations, planner.rollout_depth"),
+        ("+planner.bar=1", "unknown key 'planner.bar'; allowed: planner.iterations"),
+        ("planner=uct planner.lookahead=2", "unknown key 'planner.lookahead'; allowed: planner.iterations"),
         ("+foo=1", "unknown key 'foo'; allowed: seed, env"),
-        ("gp.window=0", "gp.window=0"),
-        ("predictor.kind=bad", "predictor.kind=bad"),
+        ("model.window=0", "model.window=0"),
+        ("planner.predictor=bad", "planner.predictor='bad' is not allowed: one of median_shift, advect"),
+        ("planner._target_=nope.Planner", "planner._target_: cannot import module 'nope'"),
+        ("env/current=nope", "env/current=nope is not an option; allowed: double_gyre, rotating, vortex"),
+        ("scenario=nope", "scenario=nope is not an option; allowed: diffusing, double_gyre, paper, two_hotspots, vortex"),
+        ("env.current.speed=-1", "env.current.speed=-1.0 is not allowed"),
+        ("env.field.diffusion=-1", "env.field.diffusion=-1.0 is not allowed"),
         ("hydra/launcher=nope", "hydra/launcher=nope is not an option; allowed: basic, joblib"),
     ],
 )
 def test_bad_input_one_line_exit_2_nothing_written(cli, tmp_path, override, needle):
-    r = cli(["run", override])
+    r = cli(["run", *override.split()])
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]

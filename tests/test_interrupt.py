@@ -67,7 +67,7 @@ def test_a_failing_job_does_not_lose_the_others(tmp_path):
     from conftest import TINY, run_cli
 
     # a 2 m field is too small for any 2.5 m primitive: that job fails once it tries to move
-    r = run_cli(["run", "-m", "env.bounds=[-75,75],[-1,1]", "robot.start=[0,0]", "env.hotspot.mean0=[0,0]",
+    r = run_cli(["run", "-m", "env.bounds=[-75,75],[-1,1]", "robot.start=[0,0]", "env.field.hotspots=[{mean:[0,0],variance:50}]",
                  *TINY, "hydra.sweep.dir=sw"], tmp_path)
     assert r.returncode == 1
     jobs = sorted((tmp_path / "sw").glob("[0-9]*"))

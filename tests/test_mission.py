@@ -4,18 +4,23 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from stmcts.config import Config, MissionConfig, PlannerConfig
-from stmcts.world.fields import Hotspot
+from stmcts.config import Config, MissionConfig
+from stmcts.models.window import WindowModel
+from stmcts.world.fields import hotspot_density
 from stmcts.io import tables
 from stmcts.mission import run_mission
-from stmcts.planners import FinalRule, PlannerKind
+from stmcts.planners.mpts import MPTS
+from stmcts.planners.pareto import ParetoMCTS
+from stmcts.planners.uct import UCT
 
 TIMING = ["plan_seconds"]
 
 
+PLANNERS = {"uct": UCT, "pareto": ParetoMCTS, "mpts": MPTS}
+
+
 def cfg_for(kind="mpts", seed=0, steps=3, **planner):
-    final = FinalRule.best_mean if kind == "uct" else FinalRule.pareto_front
-    p = PlannerConfig(kind=PlannerKind(kind), final=final, iterations=20, **planner)
+    p = PLANNERS[kind](iterations=20, **planner)
     return Config(seed=seed, mission=MissionConfig(steps=steps, actions_per_step=3), planner=p)
 
 
@@ -40,7 +45,7 @@ def test_planners_share_truth_and_the_noise_of_every_sample_for_a_seed():
         pd.testing.assert_frame_equal(t["metrics"][["hotspot_x", "hotspot_y"]], ref)
         s = t["samples"].copy()
         centre = t["metrics"].set_index("step").loc[s["step"], ["hotspot_x", "hotspot_y"]].to_numpy()
-        truth = [Hotspot()(xy, c) for xy, c in zip(s[["x", "y"]].to_numpy(), centre)]
+        truth = [hotspot_density(xy, c) for xy, c in zip(s[["x", "y"]].to_numpy(), centre)]
         s["noise"] = s["value"].to_numpy() - np.array(truth)
         s["i"] = s.groupby(["step", "action"]).cumcount()
         noise[k] = s.set_index(["step", "action", "i"])
@@ -77,11 +82,11 @@ def test_hotspot_moves_after_each_step_and_metrics_use_the_step_truth():
 
 def test_window_limits_the_model_memory():
     cfg = cfg_for("uct", steps=2)
-    cfg = dataclasses.replace(cfg, gp=dataclasses.replace(cfg.gp, window=2))
+    cfg = dataclasses.replace(cfg, model=WindowModel(window=2))
     log = run_mission(cfg)
     per_action = [r["n_samples"] for r in log.trajectory]
     assert log.metrics[-1]["n_samples"] == sum(per_action[-2:])
-    cfg_all = dataclasses.replace(cfg, gp=dataclasses.replace(cfg.gp, window=None))
+    cfg_all = dataclasses.replace(cfg, model=WindowModel(window=None))
     log = run_mission(cfg_all)
     assert log.metrics[-1]["n_samples"] == sum(r["n_samples"] for r in log.trajectory)
 
@@ -90,8 +95,8 @@ def test_keeping_every_sample_by_rank_m_updates_equals_refitting():
     """window=null grows the GP by updates; a window longer than the mission refits from all the
     samples after every action. Same model, so the same mission (to rounding)."""
     cfg = cfg_for("mpts", steps=3)
-    grown = tables(run_mission(dataclasses.replace(cfg, gp=dataclasses.replace(cfg.gp, window=None))))
-    refit = tables(run_mission(dataclasses.replace(cfg, gp=dataclasses.replace(cfg.gp, window=1000))))
+    grown = tables(run_mission(dataclasses.replace(cfg, model=WindowModel(window=None))))
+    refit = tables(run_mission(dataclasses.replace(cfg, model=WindowModel(window=1000))))
     np.testing.assert_array_equal(grown["trajectory"]["primitive"], refit["trajectory"]["primitive"])
     np.testing.assert_allclose(grown["metrics"]["rmse"], refit["metrics"]["rmse"], rtol=1e-9)
 

@@ -6,7 +6,7 @@ import pytest
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
-from stmcts.world.fields import Hotspot
+from stmcts.world.fields import hotspot_density
 from stmcts.world.grid import Bilinear, Grid
 from stmcts.gp import GaussianProcess
 from stmcts.predictor import advect, median_shift, predict
@@ -103,9 +103,9 @@ def test_tree_arv_without_data_and_units():
 
 def test_hotspot_reward_is_the_mean_over_the_path():
     g = Grid(-20, 20, 1.0)
-    f = Hotspot(30.0)(g.points(), np.zeros(2)).reshape(g.shape)
+    f = hotspot_density(g.points(), np.zeros(2), 30.0).reshape(g.shape)
     X = np.array([[0.0, 0.0], [1.0, 1.0], [5.0, -2.0]])
-    exact = Hotspot(30.0)(X, np.zeros(2)).mean()
+    exact = hotspot_density(X, np.zeros(2), 30.0).mean()
     assert Bilinear(f, g).mean(X) == pytest.approx(exact, rel=2e-2)
 
 
@@ -117,7 +117,7 @@ def _centroid(field, grid):
 @pytest.mark.parametrize("step", [advect, median_shift])
 def test_predictors_carry_a_blob_with_a_uniform_current(step):
     g = Grid(-40, 40, 1.0)
-    f0 = Hotspot(40.0)(g.points(), np.array([-5.0, 3.0])).reshape(g.shape)
+    f0 = hotspot_density(g.points(), np.array([-5.0, 3.0]), 40.0).reshape(g.shape)
     v = np.broadcast_to(np.array([3.3, -1.6]), (*g.shape, 2))
     f1 = step(f0, v, g)
     np.testing.assert_allclose(_centroid(f1, g), [-5.0 + 3.3, 3.0 - 1.6], atol=0.15)
@@ -181,7 +181,7 @@ def test_lean_rollout_equals_the_generic_one(data, condition_on_path, pose):
     gp = GaussianProcess(ELL, SF2, SN2).fit(X, y)
     lib = PrimitiveLibrary.build()
     g = Grid(-75, 75, 1.0)
-    field = Hotspot(30.0)(g.points(), np.zeros(2)).reshape(g.shape)
+    field = hotspot_density(g.points(), np.zeros(2), 30.0).reshape(g.shape)
     prob = PathProblem(lib, (-75.0, 75.0), PathInformation(gp, lib), field, g, condition_on_path)
     root = prob.root(np.array(pose))
     for depth in (1, 2, 3):

@@ -6,12 +6,15 @@ import dataclasses
 import numpy as np
 import pytest
 
-from stmcts.config import Config, PlannerConfig
-from stmcts.mission import make_gp, make_library, make_planner
-from stmcts.planners import Backup, FinalRule, PlannerKind, RandomRollout, SearchParams, Selection, lookahead_span, search
+from stmcts.config import Config
+from stmcts.mission import make_gp, make_library
+from stmcts.planners import Backup, FinalRule, PlannerContext, RandomRollout, SearchParams, Selection, View, lookahead_span, search
+from stmcts.planners.mpts import MPTS
+from stmcts.planners.pareto import ParetoMCTS
+from stmcts.planners.uct import UCT
 from stmcts.predictor import predict
 from stmcts.world.currents import RotatingUniformCurrent
-from stmcts.world.fields import Hotspot
+from stmcts.world.fields import hotspot_density
 from stmcts.world.forecast import ForecastCurrent
 from stmcts.world.grid import Grid
 from stmcts.world.streams import spawn_streams
@@ -74,8 +77,7 @@ def _decision_state(kind, seed, noise_only=False, amplitude=1.0, empty=False):
     """A mid-mission decision: a GP fitted to one step of samples (near the hotspot, or of
     noise alone scaled by `amplitude`; none with `empty`, as at a mission's first decision) and
     the planner of `kind` at the default settings."""
-    final = FinalRule.best_mean if kind == "uct" else FinalRule.pareto_front
-    cfg = Config(planner=PlannerConfig(kind=PlannerKind(kind), final=final))
+    cfg = Config(planner={"uct": UCT, "pareto": ParetoMCTS, "mpts": MPTS}[kind]())
     lib = make_library(cfg)
     rng = np.random.default_rng(seed)
     pose = np.array([-12.0, -46.0, -0.3]) if not noise_only else np.array([50.0, 50.0, 1.0])
@@ -89,8 +91,8 @@ def _decision_state(kind, seed, noise_only=False, amplitude=1.0, empty=False):
     if noise_only:
         y *= amplitude
     else:
-        y += Hotspot()(X, np.array([0.0, -50.0]))
-    gp = make_gp(cfg) if empty else make_gp(cfg).fit(X, y)
+        y += hotspot_density(X, np.array([0.0, -50.0]))
+    gp = make_gp(cfg.gp) if empty else make_gp(cfg.gp).fit(X, y)
     fc = ForecastCurrent(RotatingUniformCurrent(), Grid(), spawn_streams(seed)[0], cfg.forecast.noise_std)
     return cfg, lib, gp, pose, fc
 
@@ -115,13 +117,19 @@ class Perturbed:
         return np.asarray(G) * (1 + self.rel * self.rng.standard_normal(len(G)))
 
 
+def make_planner(cfg, lib, fc, **changes):
+    planner = dataclasses.replace(cfg.planner, **changes)
+    planner.reset(PlannerContext(lib, Grid(), (-75.0, 75.0), fc, fc.truth, cfg.sensor.noise_std, 60, 5))
+    return planner
+
+
 def _decide(cfg, lib, gp, pose, fc, tol, perturb=None, s=2):
-    cfg = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, tie_tolerance=tol))
-    planner = make_planner(cfg, lib, Grid(), fc)
-    problem = planner.problem(gp, 0, s)
+    planner = make_planner(cfg, lib, fc, tie_tolerance=tol)
+    view = View(gp, pose, 0, s)
+    problem = planner.problem(view)
     if perturb is not None:
         problem = Perturbed(problem, perturb, seed=99)
-    return search(problem, planner.problem(gp, 0, s).root(pose), planner.params, np.random.default_rng(7))
+    return search(problem, planner.problem(view).root(pose), planner.search_params(), np.random.default_rng(7))
 
 
 def test_rounding_no_longer_decides_near_ties():
@@ -158,9 +166,10 @@ def test_scale_floor_stops_the_hotspot_objective_chasing_noise():
     spans only part of [0, 1], and that of noise 1e-9 nothing."""
     def root_span(amplitude, floor):
         cfg, lib, gp, pose, fc = _decision_state("pareto", 1, noise_only=True, amplitude=amplitude)
-        cfg = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, scale_floor=floor))
-        planner = make_planner(cfg, lib, Grid(), fc)
-        res = planner.plan(gp, pose, 0, 0, np.random.default_rng(3)).result
+        planner = make_planner(cfg, lib, fc, scale_floor=floor)
+        view = View(gp, pose, 0, 0)
+        problem = planner.problem(view)
+        res = search(problem, problem.root(pose), planner.search_params(), np.random.default_rng(3))
         h = res.child_means[:, 0]
         return res, np.ptp(h[np.isfinite(h)])
 
@@ -176,8 +185,11 @@ def test_scale_floor_stops_the_hotspot_objective_chasing_noise():
 
 def test_the_floor_does_not_touch_a_decision_near_the_hotspot():
     cfg, lib, gp, pose, fc = _decision_state("mpts", 2)
-    res = [make_planner(dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, scale_floor=f)), lib, Grid(), fc)
-           .plan(gp, pose, 0, 2, np.random.default_rng(3)).result for f in (0.0, 3.0)]
+    res = []
+    for f in (0.0, 3.0):
+        planner = make_planner(cfg, lib, fc, scale_floor=f)
+        problem = planner.problem(View(gp, pose, 0, 2))
+        res.append(search(problem, problem.root(pose), planner.search_params(), np.random.default_rng(3)))
     assert res[0].action == res[1].action
     np.testing.assert_array_equal(res[0].child_visits, res[1].child_visits)
 
@@ -195,7 +207,7 @@ def test_fractional_look_ahead_moves_the_hotspot_by_the_fraction():
     v(7) + v(8), not by whole steps."""
     grid = Grid()
     cur = RotatingUniformCurrent()
-    est = Hotspot()(grid.points(), np.array([0.0, -20.0])).reshape(grid.shape)
+    est = hotspot_density(grid.points(), np.array([0.0, -20.0])).reshape(grid.shape)
     vel = lambda t: cur(t, grid.points()).reshape(*grid.shape, 2)  # noqa: E731
     out = predict(est, vel, 6.6, 2.4, grid)
     w = np.maximum(out - np.median(out), 0).ravel()

@@ -1,3 +1,12 @@
-# Pareto MCTS: [hotspot(current estimate), ARV], Pareto-UCB selection (Eq. 5).
-kind: pareto
-final: pareto_front
+# Pareto MCTS: [hotspot(current estimate), ARV], Pareto-UCB selection (Eq. 5), uniform pick
+# from the Pareto front of the root children's mean returns.
+_target_: stmcts.planners.pareto.ParetoMCTS
+iterations: 200
+rollout_depth: 2
+final: pareto_front  # pareto_front | most_visited | best_mean
+arv_condition_on_path: true
+time_budget_ms: null
+backup: sum  # sum (the paper) | horizon
+horizon: null  # edges from the root with backup=horizon; null: 1 + rollout_depth
+tie_tolerance: 1.0e-06  # values closer than this are ties (0: exact)
+scale_floor: 0.0  # floor on the hotspot objective's span, in sensor-noise std per edge (0: none)

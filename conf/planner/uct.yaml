@@ -1,3 +1,11 @@
 # UCT: ARV only, UCB1 selection (Eq. 11), the root child with the highest mean return.
-kind: uct
-final: best_mean
+_target_: stmcts.planners.uct.UCT
+iterations: 200
+rollout_depth: 2
+final: best_mean  # pareto_front | most_visited | best_mean
+exploration: 1.0  # c in r + c sqrt(2 ln n / n_k)
+arv_condition_on_path: true
+time_budget_ms: null
+backup: sum  # sum (the paper) | horizon
+horizon: null  # edges from the root with backup=horizon; null: 1 + rollout_depth
+tie_tolerance: 1.0e-06  # values closer than this are ties (0: exact)

@@ -15,6 +15,22 @@ def _run_config(folder: Path) -> dict:
     return yaml.safe_load((folder / ".hydra" / "config.yaml").read_text())
 
 
+#: The classes whose parameters the report may rebuild from a run's config: this package's own,
+#: never a class a file names (nothing read is executed).
+_FIELDS = {"stmcts.world.fields.GaussianHotspots"}
+_MODELS = {"stmcts.models.window.WindowModel"}
+
+
+def _truth_field(cfg: dict):
+    from stmcts.world.fields import GaussianHotspots
+
+    node = dict(cfg["env"]["field"])
+    target = node.pop("_target_", None)
+    if target not in _FIELDS:
+        raise ValueError(f"env.field._target_={target!r}: the animation can only redraw {', '.join(sorted(_FIELDS))}")
+    return GaussianHotspots(**node)
+
+
 def estimate_at_steps(folder: Path, cfg: dict, points: np.ndarray):
     """The GP estimate at the end of every step, rebuilt from samples.parquet and the logged
     hyperparameters (the model is a deterministic function of its window of samples)."""
@@ -25,7 +41,10 @@ def estimate_at_steps(folder: Path, cfg: dict, points: np.ndarray):
     metrics = pd.read_parquet(folder / "metrics.parquet").sort_values("step")
     samples = pd.read_parquet(folder / "samples.parquet")
     traj = pd.read_parquet(folder / "trajectory.parquet")
-    window = cfg["gp"]["window"]
+    if cfg["model"].get("_target_") not in _MODELS:
+        raise ValueError(f"model._target_={cfg['model'].get('_target_')!r}: the animation can only rebuild "
+                         f"{', '.join(sorted(_MODELS))}")
+    window = cfg["model"]["window"]
     actions = list(traj[["step", "action"]].itertuples(index=False, name=None))
     for _, row in metrics.iterrows():
         t = int(row["step"])
@@ -44,20 +63,26 @@ def animate(folder: Path, path: Path, spacing: float = 2.0, fps: int = 6) -> Pat
     import pandas as pd
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    from stmcts.world.fields import Hotspot
+    from stmcts.world.fields import FieldState
     from stmcts.world.grid import Grid
 
     cfg = _run_config(folder)
     lo, hi = cfg["env"]["bounds"]
     grid = Grid(lo, hi, spacing)
     pts = grid.points()
-    hotspot = Hotspot(cfg["env"]["hotspot"]["variance"])
+    truth_field = _truth_field(cfg)
     metrics = pd.read_parquet(folder / "metrics.parquet").sort_values("step").reset_index(drop=True)
+    ncentres = sum(1 for c in metrics.columns if c.startswith("hotspot") and c.endswith("_x") and c[7:-2].isdigit())
+
+    def truth_at(row) -> np.ndarray:
+        centres = np.array([[row[f"hotspot{k}_x"], row[f"hotspot{k}_y"]] for k in range(ncentres)], dtype=float)
+        return truth_field.density(FieldState(int(row["step"]), centres), pts).reshape(grid.shape)
+
     traj = pd.read_parquet(folder / "trajectory.parquet")
     estimates = dict(estimate_at_steps(folder, cfg, pts))
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(5.6, 3.0))
-    truth0 = hotspot(pts, metrics.loc[0, ["hotspot_x", "hotspot_y"]].to_numpy(float)).reshape(grid.shape)
+    truth0 = truth_at(metrics.loc[0])
     vmax = float(truth0.max())
     ims, paths, robots, hs, peaks = [], [], [], [], []
     for ax, title in zip(axes, ("truth", "estimate")):
@@ -75,7 +100,7 @@ def animate(folder: Path, path: Path, spacing: float = 2.0, fps: int = 6) -> Pat
     def frame(i):
         row = metrics.loc[i]
         t = int(row["step"])
-        truth = hotspot(pts, row[["hotspot_x", "hotspot_y"]].to_numpy(float)).reshape(grid.shape)
+        truth = truth_at(row)
         ims[0].set_data(truth)
         ims[1].set_data(estimates[t].reshape(grid.shape))
         past = traj[traj["step"] <= t]

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from stmcts.report.load import Run, group_labels, numeric_value
+from stmcts.report.load import Run, baselines, group_labels, numeric_value
 from stmcts.report.stats import bootstrap_ci, score_frame
-from stmcts.report.style import color, grid_shape, label, planners, pyplot
+from stmcts.report.style import PLANNER_ORDER, color, grid_shape, label, linestyle, planners, pyplot
 
 
 def _legend(fig, axes, title: str) -> None:
@@ -19,6 +19,9 @@ def _legend(fig, axes, title: str) -> None:
     for ax in np.ravel(axes):
         for h, lab in zip(*ax.get_legend_handles_labels()):
             seen.setdefault(lab, h)
+    names = [label(p) for p in PLANNER_ORDER]
+    rank = {lab: next((i for i, n in enumerate(names) if lab.startswith(n)), len(names)) for lab in seen}
+    seen = dict(sorted(seen.items(), key=lambda kv: (rank[kv[0]], kv[0])))
     if seen:
         fig.legend(list(seen.values()), list(seen), loc="upper center", ncol=min(len(seen), 6), frameon=False,
                    bbox_to_anchor=(0.5, 1.0), title=title, title_fontsize=6.5, handlelength=1.5, columnspacing=1.2)
@@ -34,6 +37,7 @@ def series_figure(runs: list[Run], column: str, ylabel: str, path: Path) -> Path
     for r in runs:
         n_of[(r.group, r.planner)] = n_of.get((r.group, r.planner), 0) + 1
     same_n = len(set(n_of.values())) == 1
+    marked = baselines(runs)
     rows, cols = grid_shape(len(groups))
     fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.4 * rows + 0.5), squeeze=False, sharey=True)
     for ax, group in zip(axes.ravel(), groups):
@@ -44,8 +48,9 @@ def series_figure(runs: list[Run], column: str, ylabel: str, path: Path) -> Path
             Y = np.stack([s[column].to_numpy(dtype=float)[:T] for s in series])
             steps = series[0]["step"].to_numpy()[:T]
             lo, hi = bootstrap_ci(Y)
-            name = label(planner) if same_n else f"{label(planner)} (n={len(series)})"
-            ax.plot(steps, Y.mean(axis=0), color=color(planner), label=name)
+            base = planner in marked
+            name = label(planner, base) if same_n else f"{label(planner, base)} (n={len(series)})"
+            ax.plot(steps, Y.mean(axis=0), color=color(planner), ls=linestyle(base), label=name)
             if len(series) > 1:
                 ax.fill_between(steps, lo, hi, color=color(planner), alpha=0.2, linewidth=0)
         ax.set_xlabel("time step")
@@ -122,7 +127,7 @@ def snapshot_figure(runs: list[Run], path: Path, seed: int | None = None) -> Pat
                 if i == 0:
                     ax.set_title(f"t={step} {'truth' if c == 0 else 'estimate'}", fontsize=6)
             if j == 0:
-                axes[i][0].set_ylabel(label(planner), fontsize=7)
+                axes[i][0].set_ylabel(label(planner, run.baseline).replace(" (", "\n("), fontsize=7)
     where = "" if labels[first] == "default" else f" ({labels[first]})"
     fig.suptitle(f"seed {seed}{where}: truth and estimate; robot (arrow), its path (blue), hotspot path (dotted)",
                  fontsize=7)
@@ -153,6 +158,7 @@ def sensitivity_figure(runs: list[Run], key: str, path: Path) -> Path:
     """Mean RMSE and mean distance against one swept numeric key, one line per planner with the
     95% bootstrap band of the mean over seeds; one column per setting of the other keys."""
     plt = pyplot()
+    marked = baselines(runs)
     df = score_frame(runs)
     df["x"] = [numeric_value(r, key) for r in runs]
     df["rest"] = [tuple(kv for kv in r.group if kv[0] != key) for r in runs]
@@ -175,7 +181,9 @@ def sensitivity_figure(runs: list[Run], key: str, path: Path) -> Path:
                     lo.append(a)
                     hi.append(b)
                 n = int(p.groupby("x")["seed"].nunique().min())
-                ax.plot(xs, mean, color=color(planner), marker="o", ms=3, label=f"{label(planner)} (n={n})")
+                base = planner in marked
+                ax.plot(xs, mean, color=color(planner), ls=linestyle(base), marker="o", ms=3,
+                        label=f"{label(planner, base)} (n={n})")
                 ax.fill_between(xs, lo, hi, color=color(planner), alpha=0.2, linewidth=0)
             ax.grid(alpha=0.3, linewidth=0.5)
             ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4))

@@ -29,6 +29,7 @@ class Run:
     settings: dict[str, Any]  # dotted key -> value of the composed config
     overridden: frozenset[str]  # dotted keys given on the command line
     metrics: Any  # DataFrame
+    baseline: bool = False  # the planner is a baseline (marked in tables and figures)
     group: tuple[tuple[str, str], ...] = field(default=())  # (short key, value) of the differing settings
     defaulted: frozenset[str] = frozenset()  # short keys of the group the run left at their default
 
@@ -71,16 +72,33 @@ def find_runs(paths: list[Path]) -> list[Path]:
     return sorted(set(found))
 
 
-def _settings(folder: Path, overrides: dict[str, str]) -> dict[str, Any]:
+#: Config-group choices that are not a setting to compare by.
+IGNORED_CHOICES = ("hydra/", "planner", "experiment", "schema")
+
+
+def _yaml(path: Path) -> Any:
     import yaml
 
     try:
-        cfg = yaml.safe_load((folder / ".hydra" / "config.yaml").read_text())
+        return yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError):
-        cfg = None
+        return None
+
+
+def _settings(folder: Path, overrides: dict[str, str]) -> dict[str, Any]:
+    """The run's composed config, flattened, plus its config-group choices as keys 'group/name'
+    ('env/current': 'vortex', 'scenario': 'paper', ...)."""
+    cfg = _yaml(folder / ".hydra" / "config.yaml")
     if not isinstance(cfg, dict):
         return dict(overrides)
-    return flatten(cfg)
+    out = flatten(cfg)
+    hydra = _yaml(folder / ".hydra" / "hydra.yaml")
+    choices = (((hydra or {}).get("hydra") or {}).get("runtime") or {}).get("choices") if isinstance(hydra, dict) else None
+    if isinstance(choices, dict):
+        for group, value in choices.items():
+            if isinstance(group, str) and not group.startswith(IGNORED_CHOICES):
+                out[f"choice:{group}"] = value
+    return out
 
 
 def load_runs(paths: list[Path]) -> tuple[list[Run], list[str]]:
@@ -109,7 +127,7 @@ def load_runs(paths: list[Path]) -> tuple[list[Run], list[str]]:
         overrides = _parse_overrides(manifest.get("overrides"))
         runs.append(
             Run(folder, str(manifest["planner"]), int(manifest["seed"]), _settings(folder, overrides),
-                frozenset(overrides), metrics)
+                frozenset(overrides), metrics, baseline=manifest.get("baseline") is True)
         )
     assign_groups(runs)
     return runs, skipped
@@ -123,10 +141,29 @@ def _value_str(v: Any, precision: int) -> str:
     return "—" if v is None else str(v)
 
 
+def _constant_within(runs: list[Run], key: str, by: str) -> bool:
+    """Whether `key` takes one value among the runs that share each value of `by`."""
+    seen: dict[str, set] = {}
+    for r in runs:
+        seen.setdefault(repr(r.settings.get(by)), set()).add(repr(r.settings.get(key)))
+    return all(len(v) == 1 for v in seen.values())
+
+
+def _domain(choice: str) -> tuple[str, ...]:
+    """The keys a config-group choice sets: its node (env/current -> env.current.*), or, for a
+    scenario (the world), everything under env and robot and the choices it makes there."""
+    group = choice.removeprefix("choice:")
+    if group == "scenario":
+        return ("env.", "robot.", "choice:env/")
+    return (group.replace("/", ".") + ".",)
+
+
 def varying_keys(runs: list[Run]) -> list[str]:
     """Settings that tell runs apart. A ``planner.*`` key counts only if it varies within one
     planner (the planners' own defaults, like their final-action rule, are not a comparison);
-    any other key counts if it takes more than one value."""
+    any other key counts if it takes more than one value. A key that a varying config-group
+    choice sets, and that does not vary while the choice is held, is told by the choice alone
+    (``current=vortex``, not the vortex's every parameter)."""
     missing = object()
     keys = sorted({k for r in runs for k in r.settings if not _ignored(k)})
     out = []
@@ -139,7 +176,9 @@ def varying_keys(runs: list[Run]) -> list[str]:
                 out.append(k)
         elif len({repr(r.settings.get(k, missing)) for r in runs}) > 1:
             out.append(k)
-    return out
+    choices = [k for k in out if k.startswith("choice:")]
+    told = {k for c in choices for k in out if k != c and k.startswith(_domain(c)) and _constant_within(runs, k, c)}
+    return [k for k in out if k not in told]
 
 
 def short_names(keys: list[str]) -> dict[str, str]:
@@ -147,6 +186,9 @@ def short_names(keys: list[str]) -> dict[str, str]:
     noise_std, unless sensor.noise_std is also among the keys)."""
     out = {}
     for k in keys:
+        if k.startswith("choice:"):  # choice:env/current -> current
+            out[k] = k.removeprefix("choice:").split("/")[-1]
+            continue
         parts = k.split(".")
         for n in range(1, len(parts) + 1):
             s = ".".join(parts[-n:])
@@ -166,7 +208,7 @@ def assign_groups(runs: list[Run]) -> None:
     for r in runs:  # with an experiment preset, a key not on the command line may still be set
         preset = any(k == "experiment" or k.startswith("experiment/") for k in r.overridden)
         r.group = ()
-        r.defaulted = frozenset() if preset else frozenset(names[k] for k in keys if k not in r.overridden)
+        r.defaulted = frozenset() if preset else frozenset(names[k] for k in keys if k.removeprefix("choice:") not in r.overridden)
     for k in keys:
         values = {r.settings.get(k) for r in runs}
         for precision in range(3, 18):
@@ -176,6 +218,11 @@ def assign_groups(runs: list[Run]) -> None:
             r.group = (*r.group, (names[k], _value_str(r.settings.get(k), precision)))
     for r in runs:
         r.group = tuple(r.group)
+
+
+def baselines(runs: list[Run]) -> set[str]:
+    """The planners that some run marks as a baseline."""
+    return {r.planner for r in runs if r.baseline}
 
 
 def group_label(group: tuple[tuple[str, str], ...], defaulted: frozenset[str] = frozenset()) -> str:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from stmcts.report.load import Run, group_labels
+from stmcts.report.load import Run, baselines, group_labels
 from stmcts.report.style import label, planners
 
 SCORES = ("mean_rmse", "final_rmse", "mean_distance", "auc_rmse")
@@ -86,6 +86,7 @@ def summary_table(runs: list[Run]):
     import pandas as pd
 
     df = score_frame(runs)
+    marked = baselines(runs)
     out = []
     groups = sorted(df["group_key"].unique(), key=_sort_key)
     for key in groups:
@@ -104,7 +105,7 @@ def summary_table(runs: list[Run]):
         adjusted = dict(zip(tests, holm(list(tests.values())))) if tests else {}
         for planner in planners(g["planner"]):
             p = g[g["planner"] == planner]
-            row = dict(group=p["group"].iloc[0], planner=planner, n_seeds=int(p["seed"].nunique()))
+            row = dict(group=p["group"].iloc[0], planner=planner, baseline=planner in marked, n_seeds=int(p["seed"].nunique()))
             for s in SCORES:
                 lo, hi = bootstrap_ci(p[s].to_numpy())
                 row[s] = float(p[s].mean())
@@ -127,7 +128,7 @@ def markdown(table) -> str:
              "p (mean RMSE vs MPTS)", "p (distance vs MPTS)"]
     lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     for _, r in table.iterrows():
-        cells = [r["group"], label(r["planner"]), str(r["n_seeds"])]
+        cells = [r["group"], label(r["planner"], bool(r.get("baseline", False))), str(r["n_seeds"])]
         for s in SCORES:
             cells.append(_fmt(r[s], (r[f"{s}_ci_lo"], r[f"{s}_ci_hi"])))
         for s in ("mean_rmse", "mean_distance"):

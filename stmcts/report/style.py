@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
-PLANNER_ORDER = ("uct", "pareto", "mpts")
-LABELS = {"uct": "UCT", "pareto": "Pareto MCTS", "mpts": "MPTS"}
-COLORS = {"uct": "#7f7f7f", "pareto": "#1f77b4", "mpts": "#d62728"}
+PLANNER_ORDER = ("uct", "pareto", "mpts", "greedy", "lawnmower", "oracle")
+LABELS = {"uct": "UCT", "pareto": "Pareto MCTS", "mpts": "MPTS", "greedy": "Greedy", "lawnmower": "Lawnmower",
+          "oracle": "Oracle"}
+COLORS = {"uct": "#7f7f7f", "pareto": "#1f77b4", "mpts": "#d62728", "greedy": "#2ca02c", "lawnmower": "#8c564b",
+          "oracle": "#9467bd"}
+#: Baselines are marked in every table ("(baseline)") and drawn dashed in every figure.
+BASELINE_SUFFIX = " (baseline)"
 _EXTRA_COLORS = ("#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf", "#ff7f0e")
 
 
@@ -14,8 +18,12 @@ def planners(values) -> list[str]:
     return [p for p in PLANNER_ORDER if p in present] + sorted(p for p in present if p not in PLANNER_ORDER)
 
 
-def label(planner: str) -> str:
-    return LABELS.get(planner, planner)
+def label(planner: str, baseline: bool = False) -> str:
+    return LABELS.get(planner, planner) + (BASELINE_SUFFIX if baseline else "")
+
+
+def linestyle(baseline: bool) -> str:
+    return "--" if baseline else "-"
 
 
 def color(planner: str) -> str:

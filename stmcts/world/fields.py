@@ -1,11 +1,24 @@
-"""The hotspot ground truth and its motion with the current."""
+"""The ground truth: hotspots carried by the current.
+
+A field is a small protocol in the functional form of Gymnasium's environments: the field object
+holds parameters only, and the evolving state (the hotspots' centres and the time) is passed in
+and returned, so the same field serves every mission and rollout.
+
+:class:`GaussianHotspots` is one or more Gaussian hotspots, each with its own centre, covariance
+(anisotropic allowed) and mass, each moved by the current at its own centre (Eq. 10), all
+optionally spreading by diffusion (the variance grows linearly in time, the mass is conserved).
+The paper's world is one isotropic hotspot of mass 1 (a normalised density).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 
+from stmcts.components import ConfigError, check, finite, nonnegative, positive
 from stmcts.world.currents import Current
 
 #: Σ = σ² I with σ² chosen so that an all-zero estimate of the hotspot at m_0 = (0, -50) has RMSE
@@ -14,19 +27,125 @@ CALIBRATED_VARIANCE = 53.673
 
 
 @dataclass(frozen=True)
-class Hotspot:
-    """f_t(x) = N(x; m_t, σ² I): a normalised 2-D Gaussian density [1/m²]."""
+class FieldState:
+    """Where the hotspots are: centres (K, 2) [m] at time step t."""
 
-    variance: float = CALIBRATED_VARIANCE
+    t: int
+    centres: np.ndarray
 
-    def __call__(self, xy: np.ndarray, mean: np.ndarray) -> np.ndarray:
-        """Density at points xy (..., 2) for hotspot centre `mean` (2,)."""
-        d = np.asarray(xy, dtype=float) - np.asarray(mean, dtype=float)
+
+class Field(Protocol):
+    """The true field f_t(x) and how it evolves with the current."""
+
+    def initial(self) -> Any:
+        """The state at t = 0."""
+
+    def advance(self, state: Any, current: Current, t: int) -> Any:
+        """The state at t + 1, moved by the true current v(t, ·)."""
+
+    def density(self, state: Any, xy: np.ndarray) -> np.ndarray:
+        """f at points xy (..., 2) [m], shape (...)."""
+
+    def centres(self, state: Any) -> np.ndarray:
+        """(K, 2) centres [m] of the hotspots, for the distance metric."""
+
+
+def gaussian_density(xy: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """N(x; mean, cov) at points xy (..., 2): a normalised 2-D Gaussian density [1/m²]."""
+    d = np.asarray(xy, dtype=float) - np.asarray(mean, dtype=float)
+    a, b, c = cov[0, 0], cov[0, 1], cov[1, 1]
+    if b == 0.0 and a == c:  # isotropic: N = exp(−|d|²/2σ²) / (2πσ²)
         r2 = np.sum(d * d, axis=-1)
-        return np.exp(-0.5 * r2 / self.variance) / (2.0 * np.pi * self.variance)
+        return np.exp(-0.5 * r2 / a) / (2.0 * np.pi * a)
+    det = a * c - b * b
+    q = (c * d[..., 0] ** 2 - 2 * b * d[..., 0] * d[..., 1] + a * d[..., 1] ** 2) / det
+    return np.exp(-0.5 * q) / (2.0 * math.pi * math.sqrt(det))
 
 
-def advance(mean: np.ndarray, current: Current, t: int) -> np.ndarray:
-    """Hotspot motion, Eq. (10): m_{t+1} = m_t + v(t, m_t)."""
-    mean = np.asarray(mean, dtype=float)
-    return mean + current(t, mean[None, :])[0]
+def _parse_hotspot(i: int, h: Any) -> tuple[np.ndarray, np.ndarray, float]:
+    key = f"hotspots.{i}"
+    if not isinstance(h, dict):
+        raise ConfigError(key, h, "a mapping with mean and variance (or cov), and optionally amplitude")
+    unknown = sorted(set(h) - {"mean", "variance", "cov", "amplitude"})
+    if unknown:
+        raise ConfigError(f"{key}.{unknown[0]}", message="unknown key; allowed: mean, variance, cov, amplitude")
+    mean = h.get("mean")
+    check(isinstance(mean, (list, tuple)) and len(mean) == 2 and all(finite(v) for v in mean), f"{key}.mean", mean,
+          "two finite numbers [x, y]")
+    if (h.get("variance") is None) == (h.get("cov") is None):
+        raise ConfigError(key, message="give either variance (isotropic) or cov (a 2x2 matrix)")
+    if h.get("variance") is not None:
+        positive(f"{key}.variance", h["variance"])
+        cov = float(h["variance"]) * np.eye(2)
+    else:
+        c = h["cov"]
+        ok = isinstance(c, (list, tuple)) and len(c) == 2 and all(
+            isinstance(r, (list, tuple)) and len(r) == 2 and all(finite(v) for v in r) for r in c)
+        check(ok, f"{key}.cov", c, "a 2x2 matrix [[a, b], [b, c]]")
+        cov = np.array(c, dtype=float)
+        check(cov[0, 1] == cov[1, 0] and cov[0, 0] > 0 and np.linalg.det(cov) > 0, f"{key}.cov", c,
+              "a symmetric positive definite 2x2 matrix")
+    amp = h.get("amplitude", 1.0)
+    positive(f"{key}.amplitude", amp)
+    return np.array(mean, dtype=float), cov, float(amp)
+
+
+@dataclass(frozen=True)
+class GaussianHotspots:
+    """f_t(x) = Σ_k a_k N(x; m_k,t, Σ_k + D t I).
+
+    hotspots: one mapping per hotspot: ``mean`` [x, y] at t = 0 [m], ``variance`` σ² [m²]
+        (isotropic) or ``cov`` [[a, b], [b, c]] [m²], ``amplitude`` a_k (its mass; 1 is a
+        normalised density, the paper's).
+    diffusion: D [m² per step]; every hotspot's variance grows by D each step in both axes,
+        so it spreads while its mass stays a_k.
+    """
+
+    hotspots: list[dict] = field(default_factory=lambda: [{"mean": [0.0, -50.0], "variance": CALIBRATED_VARIANCE}])
+    diffusion: float = 0.0
+
+    def __post_init__(self) -> None:
+        check(isinstance(self.hotspots, (list, tuple)) and len(self.hotspots) >= 1, "hotspots", self.hotspots,
+              "a list of at least one hotspot")
+        parsed = [_parse_hotspot(i, h) for i, h in enumerate(self.hotspots)]
+        nonnegative("diffusion", self.diffusion)
+        object.__setattr__(self, "_means", np.array([p[0] for p in parsed]))
+        object.__setattr__(self, "_covs", np.array([p[1] for p in parsed]))
+        object.__setattr__(self, "_amps", np.array([p[2] for p in parsed]))
+
+    @property
+    def count(self) -> int:
+        return len(self._amps)
+
+    def initial(self) -> FieldState:
+        return FieldState(0, self._means.copy())
+
+    def advance(self, state: FieldState, current: Current, t: int) -> FieldState:
+        """Eq. (10) for every hotspot: m_k,t+1 = m_k,t + v(t, m_k,t)."""
+        return FieldState(state.t + 1, state.centres + current(t, state.centres))
+
+    def covariances(self, state: FieldState) -> np.ndarray:
+        """(K, 2, 2) covariances at the state's time."""
+        return self._covs + (self.diffusion * state.t) * np.eye(2)
+
+    def density(self, state: FieldState, xy: np.ndarray) -> np.ndarray:
+        covs = self.covariances(state)
+        out = self._amps[0] * gaussian_density(xy, state.centres[0], covs[0])
+        for k in range(1, self.count):
+            out = out + self._amps[k] * gaussian_density(xy, state.centres[k], covs[k])
+        return out
+
+    def centres(self, state: FieldState) -> np.ndarray:
+        return state.centres
+
+
+def nearest(centres: np.ndarray, xy: np.ndarray) -> tuple[int, float]:
+    """Index of the centre (K, 2) nearest to the point xy (2,), and its distance [m]."""
+    d = np.hypot(centres[:, 0] - xy[0], centres[:, 1] - xy[1])
+    k = int(np.argmin(d))
+    return k, float(d[k])
+
+
+def hotspot_density(xy: np.ndarray, mean: np.ndarray, variance: float = CALIBRATED_VARIANCE) -> np.ndarray:
+    """The paper's hotspot: N(x; mean, σ² I) at points xy (..., 2) [1/m²]."""
+    return gaussian_density(xy, mean, float(variance) * np.eye(2))

@@ -163,15 +163,15 @@ def test_sweeps_that_differ_in_several_keys_plot_with_values_and_one_legend(cli,
     Groups show the actual value of a default; every numeric key swept with the others held
     fixed gets a sensitivity figure; nothing crashes on the string-valued key."""
     a = cli(["run", "-m", "planner=uct,mpts", "seed=0,1", "forecast.noise_std=0,2", *TINY, "hydra.sweep.dir=A"])
-    b = cli(["run", "-m", "planner=uct,mpts", "seed=0,1", "env.current.kind=vortex", *TINY, "hydra.sweep.dir=B"])
+    b = cli(["run", "-m", "planner=uct,mpts", "seed=0,1", "env/current=vortex", *TINY, "hydra.sweep.dir=B"])
     assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
     r = cli(["plot", str(tmp_path / "A"), str(tmp_path / "B"), "--out", str(tmp_path / "figs")])
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
     t = pd.read_csv(tmp_path / "figs" / "summary.csv")
     assert sorted(t["group"].unique()) == [
-        "kind=rotating (default), noise_std=0",
-        "kind=rotating (default), noise_std=2",
-        "kind=vortex, noise_std=0.447 (default)",
+        "current=rotating (default), noise_std=0",
+        "current=rotating (default), noise_std=2",
+        "current=vortex, noise_std=0.447 (default)",
     ]
     assert set(t["n_seeds"]) == {2}
     assert (tmp_path / "figs" / "sensitivity_noise_std.png").exists()

@@ -2,34 +2,86 @@ import numpy as np
 import pytest
 
 from stmcts.world.currents import RotatingUniformCurrent, VortexCurrent
-from stmcts.world.fields import CALIBRATED_VARIANCE, Hotspot, advance
+from stmcts.world.fields import CALIBRATED_VARIANCE, GaussianHotspots, hotspot_density
 from stmcts.world.grid import Bilinear, Grid, bilinear, rmse
 
 
 def test_zero_estimate_rmse_matches_paper():
     """Sec. V-B: an all-zero estimate has RMSE 0.000255 on the 1 m grid."""
     grid = Grid()
-    truth = Hotspot(CALIBRATED_VARIANCE)(grid.points(), np.array([0.0, -50.0]))
+    f = GaussianHotspots()
+    truth = f.density(f.initial(), grid.points())
     assert grid.shape == (151, 151)
     assert rmse(np.zeros_like(truth), truth) == pytest.approx(2.55e-4, rel=1e-4)
+    np.testing.assert_array_equal(truth, hotspot_density(grid.points(), np.array([0.0, -50.0]), CALIBRATED_VARIANCE))
 
 
 def test_hotspot_is_a_normalised_density():
-    h = Hotspot(20.0)
     g = Grid(-40, 40, 0.25)
-    f = h(g.points(), np.array([1.0, -2.0]))
+    f = hotspot_density(g.points(), np.array([1.0, -2.0]), 20.0)
     assert f.sum() * 0.25**2 == pytest.approx(1.0, rel=1e-6)
     assert f.max() == pytest.approx(1 / (2 * np.pi * 20.0), rel=1e-3)
 
 
+def test_anisotropic_hotspots_against_scipy_and_their_masses():
+    from scipy.stats import multivariate_normal
+
+    cov = [[75.0, 26.0], [26.0, 45.0]]
+    f = GaussianHotspots([{"mean": [0.0, -10.0], "variance": 30.0}, {"mean": [5.0, 20.0], "cov": cov, "amplitude": 0.6}])
+    g = Grid(-80, 80, 0.5)
+    d = f.density(f.initial(), g.points())
+    ref = multivariate_normal([0, -10], 30.0 * np.eye(2)).pdf(g.points()) + 0.6 * multivariate_normal([5, 20], cov).pdf(g.points())
+    np.testing.assert_allclose(d, ref, rtol=1e-12, atol=1e-300)
+    assert d.sum() * 0.25 == pytest.approx(1.6, rel=1e-6)
+
+
+def test_diffusing_hotspot_spreads_linearly_and_keeps_its_mass():
+    f = GaussianHotspots(diffusion=0.9)
+    g = Grid(-150, 150, 0.5)
+    state = f.initial()
+    for t in range(40):
+        state = f.advance(state, RotatingUniformCurrent(0.0), t)
+    d = f.density(state, g.points())
+    assert d.sum() * 0.25 == pytest.approx(1.0, rel=1e-6)
+    # the variance is Σ0 + D t in each axis
+    w = d / d.sum()
+    var_x = w @ (g.points()[:, 0] - w @ g.points()[:, 0]) ** 2
+    assert var_x == pytest.approx(CALIBRATED_VARIANCE + 0.9 * 40, rel=1e-4)
+
+
+def test_each_hotspot_moves_with_the_current_at_its_own_centre():
+    f = GaussianHotspots([{"mean": [50.0, 0.0], "variance": 30.0}, {"mean": [0.0, 20.0], "variance": 30.0}])
+    v = VortexCurrent(period=60.0)
+    s1 = f.advance(f.initial(), v, 0)
+    np.testing.assert_allclose(s1.centres, f.initial().centres + v(0, f.initial().centres))
+    assert s1.t == 1 and not np.allclose(s1.centres[0] - f.initial().centres[0], s1.centres[1] - f.initial().centres[1])
+
+
+@pytest.mark.parametrize("bad, needle", [
+    ({"hotspots": []}, "hotspots=[] is not allowed"),
+    ({"hotspots": [{"mean": [0, 0]}]}, "give either variance"),
+    ({"hotspots": [{"mean": [0, 0], "cov": [[1, 2], [2, 1]]}]}, "positive definite"),
+    ({"hotspots": [{"mean": [0], "variance": 1}]}, "hotspots.0.mean"),
+    ({"hotspots": [{"mean": [0, 0], "variance": 1, "colour": 2}]}, "hotspots.0.colour: unknown key"),
+    ({"diffusion": -1.0}, "diffusion=-1.0"),
+])
+def test_bad_hotspots_name_the_key(bad, needle):
+    from stmcts.components import ConfigError
+
+    with pytest.raises(ConfigError, match=needle.replace("[", r"\[").replace("]", r"\]")):
+        GaussianHotspots(**bad)
+
+
 def test_hotspot_makes_one_lap_in_60_steps():
     cur = RotatingUniformCurrent(5.0, 60)
-    m0 = np.array([0.0, -50.0])
-    path = [m0]
+    f = GaussianHotspots()
+    state = f.initial()
+    path = [state.centres[0]]
     for t in range(60):
-        path.append(advance(path[-1], cur, t))
+        state = f.advance(state, cur, t)
+        path.append(state.centres[0])
     path = np.array(path)
-    np.testing.assert_allclose(path[-1], m0, atol=1e-9)
+    np.testing.assert_allclose(path[-1], [0.0, -50.0], atol=1e-9)
     # a regular 60-gon of side 5: circumradius 5 / (2 sin(pi/60)) ≈ 47.8 m
     centre = path[:-1].mean(axis=0)
     radius = np.linalg.norm(path[:-1] - centre, axis=1)

@@ -1,0 +1,13 @@
+# Baseline (a reference): MPTS predicting with the true current, i.e. a perfect forecast.
+_target_: stmcts.planners.oracle.Oracle
+iterations: 200
+rollout_depth: 2
+final: pareto_front  # pareto_front | most_visited | best_mean
+arv_condition_on_path: true
+time_budget_ms: null
+backup: sum  # sum (the paper) | horizon
+horizon: null  # edges from the root with backup=horizon; null: 1 + rollout_depth
+tie_tolerance: 1.0e-06  # values closer than this are ties (0: exact)
+scale_floor: 0.0  # floor on the hotspot objective's span, in sensor-noise std per edge (0: none)
+lookahead: action_index  # action_index (the paper: tau = s) | data_age | an integer tau
+predictor: median_shift  # median_shift (the paper) | advect

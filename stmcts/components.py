@@ -1,0 +1,212 @@
+"""Pluggable parts (planners, currents, fields, models) built from config nodes.
+
+A part is configured by a node ``{"_target_": "package.module.Class", **parameters}`` (one YAML
+in its config group) or given as an instance. :func:`build` imports the class, checks the
+parameters against the class's dataclass fields (unknown keys, types), constructs it, checks
+that it implements its kind's protocol, and turns every failure into a one-line
+:class:`ConfigError` naming the full key. A user's own class comes in the same way, from any
+importable package: nothing in this package lists the parts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import importlib
+import math
+import types
+import typing
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A bad configuration value; the message is one line a user can act on.
+
+    ``key`` is the dotted key (relative to the part that raised it, until :func:`build` adds
+    the part's own path in front)."""
+
+    def __init__(self, key: str, value: Any = None, allowed: str = "", message: str | None = None):
+        self.key, self.value, self.allowed, self._message = key, value, allowed, message
+        super().__init__(self._text())
+
+    def _text(self) -> str:
+        if self._message is not None:
+            return f"{self.key}: {self._message}" if self.key else self._message
+        return f"{self.key}={self.value!r} is not allowed: {self.allowed}"
+
+    def under(self, prefix: str) -> "ConfigError":
+        """The same error with `prefix` in front of its key."""
+        key = f"{prefix}.{self.key}" if self.key else prefix
+        return ConfigError(key, self.value, self.allowed, self._message)
+
+
+def check(ok: bool, key: str, value: Any, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(key, value, allowed)
+
+
+def finite(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def positive(key: str, value: Any) -> None:
+    check(finite(value) and value > 0, key, value, "must be a finite number > 0")
+
+
+def nonnegative(key: str, value: Any) -> None:
+    check(finite(value) and value >= 0, key, value, "must be a finite number >= 0")
+
+
+# ----------------------------------------------------------------------------------------------
+# Values by annotation
+# ----------------------------------------------------------------------------------------------
+
+
+def _describe(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join("null" if a is type(None) else _describe(a) for a in typing.get_args(tp))
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        return "one of " + ", ".join(str(m.value) for m in tp)
+    if origin in (list, tuple):
+        return "a list"
+    return {int: "an integer", float: "a finite number", bool: "true or false", str: "a string"}.get(tp, str(tp))
+
+
+def coerce(key: str, value: Any, tp: Any) -> Any:
+    """`value` as the annotation `tp` asks (int, float, bool, str, an Enum, Optional[...],
+    list[...] / tuple[...], dict, Any); ConfigError otherwise. Floats must be finite."""
+    if tp is Any or tp is object:
+        return value
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return coerce(key, value, a)
+            except ConfigError:
+                pass
+        raise ConfigError(key, value, _describe(tp))
+    if origin in (list, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(key, value, _describe(tp))
+        args = typing.get_args(tp)
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            if len(args) != len(value):
+                raise ConfigError(key, value, f"a list of {len(args)} values")
+            return tuple(coerce(f"{key}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args)))
+        inner = args[0] if args else Any
+        items = [coerce(f"{key}[{i}]", v, inner) for i, v in enumerate(value)]
+        return tuple(items) if origin is tuple else items
+    if origin is dict or tp is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(key, value, "a mapping")
+        return dict(value)
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        try:
+            return tp(value)
+        except ValueError:
+            raise ConfigError(key, value, _describe(tp)) from None
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(key, value, "true or false")
+    if tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        raise ConfigError(key, value, "an integer")
+    if tp is float:
+        if finite(value):
+            return float(value)
+        raise ConfigError(key, value, "a finite number")
+    if tp is str:
+        if isinstance(value, str):
+            return value
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return str(value)
+        raise ConfigError(key, value, "a string")
+    return value
+
+
+# ----------------------------------------------------------------------------------------------
+# Building a part
+# ----------------------------------------------------------------------------------------------
+
+
+def import_target(target: str, key: str) -> type:
+    """The class a `_target_` names; ConfigError if it cannot be imported."""
+    if not isinstance(target, str) or "." not in target:
+        raise ConfigError(key, target, "a dotted path to a class, e.g. stmcts.planners.mpts.MPTS")
+    module, _, name = target.rpartition(".")
+    try:
+        mod = importlib.import_module(module)
+    except Exception as e:  # noqa: BLE001 - any failure to import the user's module
+        raise ConfigError(key, message=f"cannot import module {module!r} for {target!r} ({type(e).__name__}: {e})") from None
+    obj = getattr(mod, name, None)
+    if obj is None:
+        raise ConfigError(key, message=f"module {module!r} has no {name!r}")
+    if not isinstance(obj, type):
+        raise ConfigError(key, message=f"{target!r} is not a class")
+    return obj
+
+
+def missing_methods(obj: Any, protocol: type) -> list[str]:
+    """The methods `protocol` declares that `obj` (a class or an instance) lacks."""
+    names = [n for n, v in vars(protocol).items() if callable(v) and not n.startswith("_")]
+    return sorted(n for n in names if not callable(getattr(obj, n, None)))
+
+
+def params_of(node: Any) -> tuple[str | None, dict[str, Any]]:
+    """(_target_, the other keys) of a config node (dict or DictConfig)."""
+    if hasattr(node, "items") and not isinstance(node, dict):
+        from omegaconf import OmegaConf
+
+        node = OmegaConf.to_container(node, resolve=True)
+    node = dict(node)
+    return node.pop("_target_", None), node
+
+
+def build(node: Any, path: str, protocol: type, example: str) -> Any:
+    """The part configured by `node` at config key `path` (or `node` itself if it is already
+    built), checked against `protocol`. `example` is a _target_ for the error message."""
+    if not isinstance(node, dict) and not hasattr(node, "keys"):
+        if missing := missing_methods(node, protocol):
+            raise ConfigError(path, message=f"{type(node).__name__} does not implement {protocol.__name__} (missing: {', '.join(missing)})")
+        return node
+    target, params = params_of(node)
+    if target is None:
+        raise ConfigError(f"{path}._target_", message=f"missing: name the class, e.g. _target_: {example}")
+    cls = import_target(target, f"{path}._target_")
+    if missing := missing_methods(cls, protocol):
+        raise ConfigError(f"{path}._target_", message=f"{target} does not implement {protocol.__name__} (missing: {', '.join(missing)})")
+    if dataclasses.is_dataclass(cls):
+        fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+        unknown = sorted(set(params) - set(fields))
+        if unknown:
+            allowed = ", ".join(f"{path}.{n}" for n in fields)
+            raise ConfigError("", message=f"unknown key '{path}.{unknown[0]}'; allowed: {allowed}")
+        hints = typing.get_type_hints(cls)
+        params = {k: coerce(f"{path}.{k}", v, hints.get(k, Any)) for k, v in params.items()}
+    try:
+        obj = cls(**params)
+    except ConfigError as e:
+        raise e.under(path) from None
+    except TypeError as e:  # a non-dataclass part with another signature
+        raise ConfigError(path, message=f"cannot construct {target} ({e})") from None
+    return obj
+
+
+def to_node(obj: Any) -> dict[str, Any]:
+    """The config node of a built dataclass part: _target_ and its fields (for logging)."""
+    cls = type(obj)
+    out: dict[str, Any] = {"_target_": f"{cls.__module__}.{cls.__qualname__}"}
+    if dataclasses.is_dataclass(obj):
+        for f in dataclasses.fields(obj):
+            if f.init:
+                v = getattr(obj, f.name)
+                out[f.name] = v.value if isinstance(v, enum.Enum) else v
+    return out

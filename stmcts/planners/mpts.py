@@ -1,0 +1,40 @@
+"""MPTS, model-predictive tree search: [hotspot(the estimate predicted ahead with the *forecast*
+current), ARV], Pareto-UCB selection (Eq. 5)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from stmcts.planners.lookahead import check_lookahead, predicted_field
+from stmcts.planners.pareto import ParetoMCTS
+from stmcts.planners.protocol import View
+from stmcts.predictor import PredictorKind
+
+
+@dataclass
+class MPTS(ParetoMCTS):
+    """lookahead: 'action_index' (the paper: the s-th action of a step uses the forecast τ = s
+        steps ahead), 'data_age' (to t + s from the time of the model's data), or an integer τ.
+    predictor: median_shift (the paper) or advect (semi-Lagrangian).
+    """
+
+    lookahead: str = "action_index"
+    predictor: PredictorKind = PredictorKind.median_shift
+
+    name: ClassVar[str] = "mpts"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_lookahead(self.lookahead)
+
+    def velocity(self, t: int) -> np.ndarray:
+        """(ny, nx, 2) current the prediction uses at step t: the forecast."""
+        return self.ctx.forecast.on_grid(t)
+
+    def hotspot_field(self, view: View) -> np.ndarray | None:
+        estimate = view.gp.predict_mean_grid(self.ctx.grid.axis)
+        return predicted_field(estimate, self.velocity, self.ctx.grid, self.lookahead, self.predictor, view.t, view.s,
+                               view.data_time)

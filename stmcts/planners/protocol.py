@@ -1,0 +1,80 @@
+"""What a planner must implement, and what it is given.
+
+A planner is any class with :meth:`Planner.reset` and :meth:`Planner.plan`; a YAML in the
+``planner`` config group names it with ``_target_`` (it may live in the user's own package),
+and its dataclass fields are its config keys. Two optional class attributes: ``name`` (the
+label when it runs without Hydra) and ``baseline`` (True marks it as a baseline in tables and
+figures).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from stmcts.gp import GaussianProcess
+from stmcts.primitives import PrimitiveLibrary
+from stmcts.world.grid import Grid
+
+
+@dataclass(frozen=True)
+class PlannerContext:
+    """Given once per mission.
+
+    library: the motion primitives (``library.valid(pose, lo, hi)``, ``place_points``,
+        ``end_pose``).
+    grid: the evaluation and prediction grid; bounds: the field [lo, hi]² [m].
+    forecast: the forecast current v̂ (``forecast.on_grid(t)`` (ny, nx, 2), ``forecast(t, xy)``).
+    true_current: the true current v. Only a planner meant as a reference (the oracle) may
+        read it; the others see the forecast alone.
+    sensor_noise_std: the sensor's noise std [units of f].
+    steps, actions_per_step: the mission's length.
+    """
+
+    library: PrimitiveLibrary
+    grid: Grid
+    bounds: tuple[float, float]
+    forecast: Any
+    true_current: Any
+    sensor_noise_std: float
+    steps: int
+    actions_per_step: int
+
+
+@dataclass(frozen=True)
+class View:
+    """One decision: the model's posterior for the present, the pose (x, y, heading) [m, rad],
+    step t, the action's index s within the step, and the time the model's data describe."""
+
+    gp: GaussianProcess
+    pose: np.ndarray
+    t: int
+    s: int
+    data_time: float | None = None
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The primitive to execute (−1: none is valid; the mission turns the robot in place), and
+    what the planner knows of it, for the logs (NaN / 0 where it has nothing to say)."""
+
+    action: int
+    reward_hotspot: float = float("nan")
+    reward_arv: float = float("nan")
+    front_size: int = 0
+    iterations: int = 0
+    nodes: int = 0
+    max_depth: int = 0
+    field_peak: tuple[float, float] | None = None  # peak (x, y) of the field the hotspot reward used
+
+
+class Planner(Protocol):
+    """The online-planning contract: ``reset`` once per mission, then ``plan`` per action."""
+
+    def reset(self, ctx: PlannerContext) -> None:
+        """Start a mission in this context."""
+
+    def plan(self, view: View, rng: np.random.Generator) -> Decision:
+        """The next primitive; all randomness from `rng`."""

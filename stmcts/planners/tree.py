@@ -1,0 +1,92 @@
+"""The shared base of the tree-search planners: the search's settings as config keys, and the
+plan step (build the decision's problem, search, report)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from stmcts.components import check, finite, nonnegative
+from stmcts.planners.problem import PathProblem
+from stmcts.planners.protocol import Decision, PlannerContext, View
+from stmcts.planners.search import Backup, FinalRule, SearchParams, Selection, search
+from stmcts.rewards import PathInformation
+
+MAX_HORIZON = 1000  # edges
+
+
+@dataclass
+class TreePlanner:
+    """Monte Carlo tree search over primitives (Sec. IV-D) with the reward vector of
+    :meth:`hotspot_field` (none: [ARV]; a field f: [mean of f over the path, ARV]).
+
+    iterations: the budget per decision (200, the paper's).
+    rollout_depth: random primitives after each expansion (2, the paper's).
+    final: the final-action rule.
+    arv_condition_on_path: condition each edge's ARV on the sample points above it.
+    time_budget_ms: also stop after this long (anytime); null: no limit.
+    backup: sum (the paper) or horizon (returns of equal length; :mod:`search`).
+    horizon: edges from the root with backup=horizon; null: 1 + rollout_depth.
+    tie_tolerance: values closer than this are ties, broken by the rng; 0: exact.
+    """
+
+    iterations: int = 200
+    rollout_depth: int = 2
+    final: FinalRule = FinalRule.pareto_front
+    arv_condition_on_path: bool = True
+    time_budget_ms: float | None = None
+    backup: Backup = Backup.sum
+    horizon: int | None = None
+    tie_tolerance: float = 1e-6
+
+    selection: ClassVar[Selection] = Selection.pareto_ucb
+    name: ClassVar[str] = "tree"
+    baseline: ClassVar[bool] = False
+
+    def __post_init__(self) -> None:
+        check(self.iterations >= 1, "iterations", self.iterations, "an integer >= 1")
+        check(self.rollout_depth >= 0, "rollout_depth", self.rollout_depth, "an integer >= 0")
+        if self.time_budget_ms is not None:
+            nonnegative("time_budget_ms", self.time_budget_ms)
+        if self.horizon is not None:
+            check(1 <= self.horizon <= MAX_HORIZON, "horizon", self.horizon, f"null or an integer in [1, {MAX_HORIZON}]")
+        t = self.tie_tolerance
+        check(finite(t) and 0 <= t <= 0.01, "tie_tolerance", t, "a number in [0, 0.01]")
+
+    # ------------------------------------------------------------------------------------------
+    def reset(self, ctx: PlannerContext) -> None:
+        self.ctx = ctx
+        self._grid_points = ctx.grid.points()
+
+    def span_floor(self) -> tuple[float, ...]:
+        """Per-objective floor on the span of the returns (SearchParams.span_floor)."""
+        return ()
+
+    def search_params(self) -> SearchParams:
+        return SearchParams(
+            iterations=self.iterations, rollout_depth=self.rollout_depth, selection=self.selection, final=self.final,
+            exploration=getattr(self, "exploration", 1.0), time_budget_ms=self.time_budget_ms, backup=self.backup,
+            horizon=self.horizon, tie_tolerance=self.tie_tolerance, span_floor=self.span_floor(),
+        )
+
+    def hotspot_field(self, view: View) -> np.ndarray | None:
+        """The field (ny, nx) whose mean over a path is the hotspot reward; None: ARV only."""
+        return None
+
+    def problem(self, view: View) -> PathProblem:
+        info = PathInformation(view.gp, self.ctx.library)
+        field = self.hotspot_field(view)
+        return PathProblem(self.ctx.library, self.ctx.bounds, info, field, self.ctx.grid, self.arv_condition_on_path)
+
+    def plan(self, view: View, rng: np.random.Generator) -> Decision:
+        problem = self.problem(view)
+        result = search(problem, problem.root(view.pose), self.search_params(), rng)
+        peak = None
+        if problem.field is not None:  # where the (predicted) hotspot reward is highest, for plots
+            peak = tuple(float(v) for v in self._grid_points[int(np.argmax(problem.field))])
+        k = result.action
+        r = result.child_rewards[k] if k >= 0 else np.full(problem.n_objectives, np.nan)
+        hotspot, arv = (float(r[0]), float(r[1])) if r.size == 2 else (float("nan"), float(r[0]))
+        return Decision(k, hotspot, arv, result.front_size, result.iterations, result.nodes, result.max_depth, peak)

@@ -1,0 +1,1 @@
+_target_: straight_planner.NotAPlanner

@@ -1,0 +1,2 @@
+_target_: straight_planner.Straight
+turn_penalty: 1.0
