@@ -13,7 +13,7 @@ values against the class's own fields):
 key                group           options shipped (conf/...)
 =================  ==============  =====================================================
 ``planner``        planner         uct, pareto, mpts, greedy, lawnmower, oracle
-``model``          model           window (more in #13)
+``model``          model           window, transport, spacetime
 ``env.current``    env/current     rotating, vortex, double_gyre
 ``env.field``      env/field       hotspot, two_hotspots, diffusing
 (the world)        scenario        paper, vortex, double_gyre, two_hotspots, diffusing
@@ -212,11 +212,16 @@ def build_field(cfg: Config):
 
 def validate(cfg: Config) -> None:
     """Build every pluggable part once (construction only: cheap, nothing written), so that a
-    bad key or value fails here with one line, before anything runs."""
+    bad key or value fails here with one line, before anything runs; then the combinations."""
     build_current(cfg)
     build_field(cfg)
-    build_planner(cfg)
-    build_model(cfg)
+    planner = build_planner(cfg)
+    model = build_model(cfg)
+    window = type(model).__module__ == "stmcts.models.window"
+    if cfg.gp.optimize and not window:
+        raise ConfigError("gp.optimize", True, f"only with model=window (the {type(model).__name__}'s hyperparameters are fixed)")
+    if str(getattr(planner, "predictor", "")) == "model" and not callable(getattr(model, "ahead", None)):
+        raise ConfigError("planner.predictor", "model", f"only with a model that predicts ahead (model=transport), not {type(model).__name__}")
 
 
 # ----------------------------------------------------------------------------------------------

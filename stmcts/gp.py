@@ -78,6 +78,63 @@ def robust_cholesky(K: np.ndarray) -> np.ndarray:
     raise np.linalg.LinAlgError("covariance is not positive definite even with jitter")
 
 
+def mean_grid(axis: np.ndarray, X: np.ndarray, weights: np.ndarray, lengthscale: float, scale: float) -> np.ndarray:
+    """Σ_i scale · exp(−|x − X_i|² / 2l²) · weights_i on the square grid axis × axis, (ny, nx).
+
+    The SE kernel factorises over the coordinates, k = σ_f² e_x e_y, so the n·N² kernel
+    evaluations become 2·n·N and one (N, n) @ (n, N) product.
+    """
+    c = -0.5 / (lengthscale * lengthscale)
+    Ex = np.exp(c * (axis[:, None] - X[:, 0]) ** 2)  # (nx, n)
+    Ey = np.exp(c * (axis[:, None] - X[:, 1]) ** 2)  # (ny, n)
+    return (Ey * (scale * weights)) @ Ex.T
+
+
+def var_grid(axis: np.ndarray, X: np.ndarray, F: np.ndarray, lengthscale: float, signal_var: float,
+             rows_per_block: int = 16) -> np.ndarray:
+    """σ_f² − |F k(X, x)|² on the square grid axis × axis, (ny, nx): the latent posterior
+    variance when F^T F = (K + Σ_noise)^{-1} (F = L^{-1} for a spatial GP). Block by block of
+    grid rows, the kernel rows from the same separable factors as :func:`mean_grid`. O(N² n²)."""
+    N, n = axis.size, X.shape[0]
+    if n == 0:
+        return np.full((N, N), float(signal_var))
+    c = -0.5 / (lengthscale * lengthscale)
+    Ex = np.exp(c * (axis[:, None] - X[:, 0]) ** 2)  # (nx, n)
+    Ey = np.exp(c * (axis[:, None] - X[:, 1]) ** 2)  # (ny, n)
+    FT = F.T * signal_var  # k = σ_f² e_x e_y
+    out = np.empty((N, N))
+    for r0 in range(0, N, rows_per_block):
+        rows = Ey[r0 : r0 + rows_per_block]  # (b, n)
+        K = (rows[:, None, :] * Ex[None, :, :]).reshape(-1, n)  # (b·nx, n)
+        V = K @ FT
+        out[r0 : r0 + rows.shape[0]] = (signal_var - np.einsum("ij,ij->i", V, V)).reshape(-1, N)
+    return np.maximum(out, 0.0)
+
+
+def grow_factor(L: np.ndarray, Linv: np.ndarray | None, K_on: np.ndarray, K_nn: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """The Cholesky factor of [[K, K_on], [K_on^T, K_nn]] from L = chol(K), in O(n² m):
+
+        chol = [[L, 0], [B^T, L_s]],  B = L^{-1} K_on,  L_s = chol(K_nn − B^T B),
+
+    and, if L^{-1} is given, its inverse [[L^{-1}, 0], [−L_s^{-1} B^T L^{-1}, L_s^{-1}]].
+    K_nn includes the new points' noise."""
+    n, m = L.shape[0], K_nn.shape[0]
+    B = solve_triangular(L, K_on, lower=True) if n else np.zeros((0, m))  # (n, m)
+    Ls = robust_cholesky(K_nn - B.T @ B)
+    out = np.zeros((n + m, n + m))
+    out[:n, :n] = L
+    out[n:, :n] = B.T
+    out[n:, n:] = Ls
+    if Linv is None:
+        return out, None
+    Ls_inv = solve_triangular(Ls, np.eye(m), lower=True)
+    inv = np.zeros((n + m, n + m))
+    inv[:n, :n] = Linv
+    inv[n:, :n] = -(Ls_inv @ B.T) @ Linv
+    inv[n:, n:] = Ls_inv
+    return out, inv
+
+
 def _as_data(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """X as (n, 2) and y as (n,) floats; a clear error if they do not match or are not finite."""
     X = np.asarray(X, dtype=float).reshape(-1, 2)
@@ -187,21 +244,9 @@ class GaussianProcess:
             return self.fit(np.vstack([self.X_, X]), np.concatenate([self._y_obs, y]))  # θ changed: refactorise
         if m == 0:
             return self
-        B = solve_triangular(self.L_, self.kernel(self.X_, X), lower=True)  # (n, m)
-        S = self.kernel(X, X) - B.T @ B
-        S[np.diag_indices_from(S)] += self.noise_var
-        Ls = robust_cholesky(S)
-        L = np.zeros((n + m, n + m))
-        L[:n, :n] = self.L_
-        L[n:, :n] = B.T
-        L[n:, n:] = Ls
-        if self._Linv is not None:  # inv([[L, 0], [B^T, Ls]]) = [[L^-1, 0], [−Ls^-1 B^T L^-1, Ls^-1]]
-            Ls_inv = solve_triangular(Ls, np.eye(m), lower=True)
-            Linv = np.zeros((n + m, n + m))
-            Linv[:n, :n] = self._Linv
-            Linv[n:, :n] = -(Ls_inv @ B.T) @ self._Linv
-            Linv[n:, n:] = Ls_inv
-            self._Linv = Linv
+        K_nn = self.kernel(X, X)
+        K_nn[np.diag_indices_from(K_nn)] += self.noise_var
+        L, self._Linv = grow_factor(self.L_, self._Linv, self.kernel(self.X_, X), K_nn)
         self.L_ = L
         self.X_ = np.vstack([self.X_, X])
         self._set_targets(np.concatenate([self._y_obs, y]))
@@ -337,35 +382,12 @@ class GaussianProcess:
         return self.kernel(Xs, self.X_) @ self.alpha_ * self.y_scale_ + self.y_mean_
 
     def predict_mean_grid(self, axis: np.ndarray) -> np.ndarray:
-        """:meth:`predict_mean` on the square grid axis × axis, as (ny, nx) [y outer].
+        """:meth:`predict_mean` on the square grid axis × axis, as (ny, nx) [y outer]."""
+        return mean_grid(axis, self.X_, self.alpha_, self.lengthscale, self.signal_var * self.y_scale_) + self.y_mean_
 
-        The SE kernel factorises over the coordinates, k = σ_f² e_x e_y, so the n·N² kernel
-        evaluations become 2·n·N and one (N, n) @ (n, N) product.
-        """
-        c = -0.5 / (self.lengthscale * self.lengthscale)
-        Ex = np.exp(c * (axis[:, None] - self.X_[:, 0]) ** 2)  # (nx, n)
-        Ey = np.exp(c * (axis[:, None] - self.X_[:, 1]) ** 2)  # (ny, n)
-        return (Ey * (self.signal_var * self.y_scale_ * self.alpha_)) @ Ex.T + self.y_mean_
-
-    def predict_var_grid(self, axis: np.ndarray, rows_per_block: int = 16) -> np.ndarray:
-        """Latent posterior variance on the square grid axis × axis, (ny, nx) [units of y²]:
-        σ_f² − |L^{-1} k(X, x)|², block by block of grid rows (the kernel rows come from the
-        same separable factors as :meth:`predict_mean_grid`). O(N² n²)."""
-        N = axis.size
-        s2 = self.y_scale_**2
-        if self.n == 0:
-            return np.full((N, N), self.signal_var * s2)
-        c = -0.5 / (self.lengthscale * self.lengthscale)
-        Ex = np.exp(c * (axis[:, None] - self.X_[:, 0]) ** 2)  # (nx, n)
-        Ey = np.exp(c * (axis[:, None] - self.X_[:, 1]) ** 2)  # (ny, n)
-        LinvT = self.inverse_factor().T * self.signal_var  # k = σ_f² e_x e_y
-        out = np.empty((N, N))
-        for r0 in range(0, N, rows_per_block):
-            rows = Ey[r0 : r0 + rows_per_block]  # (b, n)
-            K = (rows[:, None, :] * Ex[None, :, :]).reshape(-1, self.n)  # (b·nx, n)
-            V = K @ LinvT
-            out[r0 : r0 + rows.shape[0]] = (self.signal_var - np.einsum("ij,ij->i", V, V)).reshape(-1, N)
-        return np.maximum(out, 0.0) * s2
+    def predict_var_grid(self, axis: np.ndarray) -> np.ndarray:
+        """Latent posterior variance on the square grid axis × axis, (ny, nx) [units of y²]."""
+        return var_grid(axis, self.X_, self.inverse_factor(), self.lengthscale, self.signal_var) * self.y_scale_**2
 
     def predict(self, Xs: np.ndarray, full_cov: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Posterior of latent f at Xs (m, 2): mean (m,) and variance (m,) or covariance (m, m).
@@ -404,3 +426,60 @@ class GaussianProcess:
         d = np.diag_indices_from(cov)
         cov[d] = np.maximum(cov[d], 0.0)
         return cov
+
+
+class Posterior:
+    """A GP posterior over the plane at one time, as the planners and the metrics query it,
+    for models whose data are not a plain spatial GP (transported samples, a space-time kernel).
+
+    With data at points X (n, 2): mean(x) = y_scale · σ_f² Σ_i e(x, X_i) β_i and
+    cov(x, x') = k(x, x') − (F k(X, x))^T (F k(X, x')), k the spatial SE kernel, e its
+    unit-amplitude version, F (n, n) and β (n,) the model's (for a spatial GP, F = L^{-1} and
+    β = α). ``noise_var`` is the noise of a *new* observation (normalised units), which the
+    path-conditioned ARV fantasises. The same attributes and methods as :class:`GaussianProcess`
+    where the planners and the mission use them.
+    """
+
+    def __init__(self, X: np.ndarray, beta: np.ndarray, F: np.ndarray, lengthscale: float, signal_var: float,
+                 noise_var: float, y_scale: float, lml: float, data_noise: np.ndarray | None = None):
+        self.X_ = np.asarray(X, dtype=float).reshape(-1, 2)
+        self.beta_ = np.asarray(beta, dtype=float)
+        self._F = F
+        self.lengthscale, self.signal_var, self.noise_var = float(lengthscale), float(signal_var), float(noise_var)
+        self.y_scale_, self.y_mean_ = float(y_scale), 0.0
+        self._lml = float(lml)
+        self.optimizer_ok_ = True
+        self.data_noise_ = data_noise  # (n,) each datum's noise variance (normalised), for the record
+
+    @property
+    def n(self) -> int:
+        return self.X_.shape[0]
+
+    def inverse_factor(self) -> np.ndarray:
+        return self._F
+
+    def kernel(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        return se_kernel(A, B, self.lengthscale, self.signal_var)
+
+    def log_marginal_likelihood(self) -> float:
+        return self._lml
+
+    def predict_mean(self, Xs: np.ndarray) -> np.ndarray:
+        Xs = np.asarray(Xs, dtype=float).reshape(-1, 2)
+        return self.kernel(Xs, self.X_) @ self.beta_ * self.y_scale_
+
+    def predict_mean_grid(self, axis: np.ndarray) -> np.ndarray:
+        return mean_grid(axis, self.X_, self.beta_, self.lengthscale, self.signal_var * self.y_scale_)
+
+    def predict_var_grid(self, axis: np.ndarray) -> np.ndarray:
+        return var_grid(axis, self.X_, self._F, self.lengthscale, self.signal_var) * self.y_scale_**2
+
+    def predict(self, Xs: np.ndarray, full_cov: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Mean (m,) and latent variance (m,) or covariance (m, m) at Xs (m, 2), units of y."""
+        Xs = np.asarray(Xs, dtype=float).reshape(-1, 2)
+        V = self._F @ self.kernel(self.X_, Xs)
+        mean = self.predict_mean(Xs)
+        if full_cov:
+            cov = self.kernel(Xs, Xs) - V.T @ V
+            return mean, 0.5 * (cov + cov.T) * self.y_scale_**2
+        return mean, np.maximum(self.signal_var - np.einsum("ij,ij->j", V, V), 0.0) * self.y_scale_**2

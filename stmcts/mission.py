@@ -59,6 +59,27 @@ def planner_name(planner) -> str:
     return str(getattr(planner, "name", type(planner).__name__.lower()))
 
 
+#: Above this many samples, the NLPD's variance is computed on a coarser grid (spacing l/2) and
+#: interpolated: exact on the 1 m grid it costs O(N² n²), 2e10 flops a step at n = 900.
+EXACT_VARIANCE_MAX_N = 256
+
+
+def predictive_variance_on_grid(gp, grid: Grid) -> np.ndarray:
+    """(ny, nx) predictive variance of a new observation on the grid, latent plus noise [units of
+    f²]: exact for up to EXACT_VARIANCE_MAX_N samples; above, exact on a grid of spacing about
+    l/2 and its logarithm interpolated bilinearly in between (the NLPD then moves by at most
+    2e-3 nats, tested)."""
+    noise = gp.noise_var * gp.y_scale_**2
+    if gp.n <= EXACT_VARIANCE_MAX_N:
+        return gp.predict_var_grid(grid.axis) + noise
+    step = max(1, int(round(gp.lengthscale / 2.0 / grid.spacing)))
+    coarse = Grid(grid.lo, grid.lo + step * grid.spacing * ((grid.shape[0] - 1 + step - 1) // step), step * grid.spacing)
+    log_var = np.log(gp.predict_var_grid(coarse.axis) + noise)
+    from stmcts.world.grid import Bilinear
+
+    return np.exp(Bilinear(log_var, coarse)(grid.points())).reshape(grid.shape)
+
+
 def nlpd(truth: np.ndarray, mean: np.ndarray, var: np.ndarray) -> float:
     """Mean negative log predictive density [nats] of the true values (n,) under N(mean, var)
     per cell (var: the latent variance plus the model's noise variance, in the units of f²)."""
@@ -124,7 +145,8 @@ def run_mission(
         iterations = 0
         for s in range(cfg.mission.actions_per_step):
             tic = time.perf_counter()
-            view = View(model.at(t), pose, t, s, model.data_time(t))
+            ahead = (lambda steps, t=t: model.ahead(t, steps)) if callable(getattr(model, "ahead", None)) else None
+            view = View(model.at(t), pose, t, s, model.data_time(t), ahead)
             decision = planner.plan(view, planner_rng)
             plan_seconds += time.perf_counter() - tic
             iterations += decision.iterations
@@ -153,7 +175,7 @@ def run_mission(
             log.samples.extend(dict(step=t, action=s, x=float(a), y=float(b), value=float(v)) for (a, b), v in zip(X, y))
         gp = model.at(t)
         estimate = gp.predict_mean_grid(grid.axis).ravel()
-        variance = gp.predict_var_grid(grid.axis).ravel() + gp.noise_var * gp.y_scale_**2
+        variance = predictive_variance_on_grid(gp, grid).ravel()
         truth = truth_field.density(state, grid_pts)
         centres = truth_field.centres(state)
         which, distance = nearest(centres, pose)

@@ -39,6 +39,15 @@ def arv(gp: GaussianProcess, X: np.ndarray, conditioned_on: np.ndarray | None = 
     return float(np.sum(T * T) / m)
 
 
+#: Half width [m] of the square of anchors around the robot: a decision's tree stays within about
+#: 7 edges (depth ≤ 5 seen, plus the rollout's 2) of 2.5 m, about 18 m.
+ANCHOR_HALF_WIDTH = 20.0
+
+
+class OutsideAnchors(Exception):
+    """The search took a point outside the square the compressed data are accurate in."""
+
+
 @dataclass(frozen=True)
 class Conditioning:
     """What a tree node conditions on: the points P (n + a, 2), the GP's data D (n) then the
@@ -57,9 +66,14 @@ class Conditioning:
 
     @property
     def Linv(self) -> np.ndarray:
-        """L_P^{-1} (n + a, n + a), assembled."""
+        """L_P^{-1} (n + a, n + a), assembled (square data part only)."""
         n, a = self.LD.shape[0], self.H.shape[0]
         return np.vstack([np.hstack([self.LD, np.zeros((n, a))]), self.H])
+
+    @property
+    def n_data(self) -> int:
+        """Columns of the data part: data points, or anchors when the data are compressed."""
+        return self.LD.shape[1]
 
 
 @dataclass(frozen=True)
@@ -87,16 +101,36 @@ class PathInformation:
 
     The search evaluates one primitive at a time (:meth:`single`): with ~6 points a primitive,
     the cost is numpy's and LAPACK's per-call overhead, so the calls go straight to LAPACK.
+
+    Many samples (a long memory): with `centre` (the robot's position) and more than
+    `compress_above` samples, the data part is compressed onto a lattice of anchors around the
+    robot (:func:`compress`), so an ARV costs O(r m) instead of O(n² m); a point the search
+    takes outside the anchors' square raises :class:`OutsideAnchors` (the planner then searches
+    again, exactly).
     """
 
-    def __init__(self, gp: GaussianProcess, library: PrimitiveLibrary):
+    def __init__(self, gp: GaussianProcess, library: PrimitiveLibrary, centre: np.ndarray | None = None,
+                 compress_above: int | None = None, half_width: float = ANCHOR_HALF_WIDTH):
         self.noise_var = gp.noise_var
         self.out_scale = gp.y_scale_**2
         self.lengthscale, self.signal_var = gp.lengthscale, gp.signal_var
         self.counts = np.asarray(library.counts)
         self.blocks, self.pairs = library.kernel_blocks(gp.lengthscale, gp.signal_var)
         self.noise_eye = self.noise_var * np.eye(library.points.shape[1])
+        self.box: tuple[float, float, float] | None = None  # (x, y, half width) of the anchors
+        if centre is not None and compress_above is not None and gp.n > compress_above:
+            Z, R = compress(gp, np.asarray(centre, dtype=float)[:2], half_width)
+            if Z.shape[0] < gp.n:
+                self.root = Conditioning(Z, R, np.zeros((0, Z.shape[0])))
+                self.box = (float(centre[0]), float(centre[1]), half_width)
+                return
         self.root = Conditioning(gp.X_, gp.inverse_factor(), np.zeros((0, gp.n)))  # shared, never written to
+
+    def _check_box(self, X: np.ndarray) -> None:
+        if self.box is not None:
+            x, y, h = self.box
+            if np.max(np.abs(X[:, 0] - x)) > h or np.max(np.abs(X[:, 1] - y)) > h:
+                raise OutsideAnchors(f"a point {h:g} m or more from the anchors' centre")
 
     def _arv(self, S: np.ndarray, B: np.ndarray) -> float:
         """tr Σ(X) − tr(Σ(X) − S B^{-1} S) = tr(S B^{-1} S) = sum(S ∘ B^{-1} S)   (Eq. 4),
@@ -105,8 +139,9 @@ class PathInformation:
 
     def _project(self, cond: Conditioning, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """V = L_P^{-1} K(P, X), as its data rows (n, m) and path rows (a, m)."""
+        self._check_box(X)
         Kp = se_kernel(cond.P, X, self.lengthscale, self.signal_var)
-        return cond.LD @ Kp[: cond.LD.shape[0]], cond.H @ Kp
+        return cond.LD @ Kp[: cond.n_data], cond.H @ Kp
 
     def single(self, cond: Conditioning, k: int, X: np.ndarray) -> tuple[float, ArvFactors]:
         """ARV of primitive k at its world points X (m, 2) given `cond`, and the factors
@@ -126,7 +161,7 @@ class PathInformation:
         """
         m = X.shape[0]
         Ls_inv, _ = dtrtri(spd_cholesky(factors.B), lower=1)
-        n, a = cond.LD.shape[0], cond.H.shape[0]
+        n, a = cond.n_data, cond.H.shape[0]
         VtL = factors.VA.T @ cond.H  # V^T L_P^{-1}, (m, n + a)
         VtL[:, :n] += factors.VD.T @ cond.LD
         H = np.zeros((a + m, n + a + m))
@@ -148,6 +183,37 @@ class PathInformation:
         C = self.pairs[b, :mb, a, :m] - factors.VD.T @ WD - factors.VA.T @ WA
         S = self.blocks[a, :m, :m] - WD.T @ WD - WA.T @ WA - C.T @ spd_solve(factors.B, C)
         return self._arv(S, S + self.noise_eye[:m, :m])
+
+
+def compress(gp, centre: np.ndarray, half_width: float = ANCHOR_HALF_WIDTH, tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+    """The data part of the ARV conditioning, compressed onto anchors: (Z (r, 2), R (q, r)) with
+
+        (R k(Z, X))^T (R k(Z, X)) ≈ (F k(D, X))^T (F k(D, X)) = k(X, D) (K + Σ)^{-1} k(D, X)
+
+    for every X in the square `centre` ± half_width (F = gp.inverse_factor(), F^T F = (K + Σ)^{-1}).
+
+    Z is a lattice of spacing l/3 over the square; k(D, x) ≈ k(D, Z) K_ZZ^+ k(Z, x) (the kernel
+    interpolated from the anchors, Nyström; K_ZZ^+ keeps the eigenvalues above `tol` of the
+    largest), so the data enter only through the r × r matrix C = K_ZZ^+ (F K_DZ)^T (F K_DZ) K_ZZ^+
+    = R^T R (R from the QR of F K_DZ K_ZZ^+). Interpolating a Gaussian from Gaussians is
+    ill-conditioned, which sets the floor: the explained covariance k(X, D)(K + Σ)^{-1}k(D, X)
+    is within about 5e-7 of the prior variance inside the square (at most 2e-6, tested against
+    the full conditioning), i.e. within about 1e-4 of the posterior variance. Cost once per
+    decision O(n² r), r = 225 anchors; then O(r²) per primitive instead of O(n²).
+    """
+    h = gp.lengthscale / 3.0
+    k = int(np.ceil(half_width / h))
+    offsets = h * np.arange(-k, k + 1)
+    gx, gy = np.meshgrid(centre[0] + offsets, centre[1] + offsets)
+    Z = np.column_stack([gx.ravel(), gy.ravel()])
+    W = gp.inverse_factor() @ se_kernel(gp.X_, Z, gp.lengthscale, gp.signal_var)  # (n, r)
+    Kzz = se_kernel(Z, Z, gp.lengthscale, gp.signal_var)
+    lam, U = np.linalg.eigh(Kzz)
+    keep = lam > tol * lam[-1]
+    Kzz_pinv = (U[:, keep] / lam[keep]) @ U[:, keep].T
+    M = W @ Kzz_pinv  # (n, r): F K_DZ K_ZZ^+
+    R = np.linalg.qr(M, mode="r")  # M^T M = R^T R, (min(n, r), r)
+    return Z, R
 
 
 def spd_cholesky(B: np.ndarray) -> np.ndarray:

@@ -13,17 +13,16 @@ import numpy as np
 
 from stmcts.components import check, finite
 from stmcts.pareto import pareto_front_small, snap_ties
-from stmcts.planners.lookahead import check_lookahead, predicted_field
+from stmcts.planners.lookahead import Prediction, check_lookahead, predicted_field
 from stmcts.planners.problem import PathProblem
 from stmcts.planners.protocol import Decision, PlannerContext, View
-from stmcts.predictor import PredictorKind
 from stmcts.rewards import PathInformation
 
 
 @dataclass
 class Greedy:
     lookahead: str = "action_index"
-    predictor: PredictorKind = PredictorKind.median_shift
+    predictor: Prediction = Prediction.auto
     tie_tolerance: float = 1e-6
 
     name: ClassVar[str] = "greedy"
@@ -39,9 +38,8 @@ class Greedy:
 
     def plan(self, view: View, rng: np.random.Generator) -> Decision:
         ctx = self.ctx
-        estimate = view.gp.predict_mean_grid(ctx.grid.axis)
-        field = predicted_field(estimate, ctx.forecast.on_grid, ctx.grid, self.lookahead, self.predictor, view.t, view.s,
-                                view.data_time)
+        field = predicted_field(view.gp, ctx.forecast.on_grid, ctx.grid, self.lookahead, self.predictor, view.t, view.s,
+                                view.data_time, view.ahead)
         problem = PathProblem(ctx.library, ctx.bounds, PathInformation(view.gp, ctx.library), field, ctx.grid)
         root = problem.root(view.pose)
         acts = np.flatnonzero(root.valid)

@@ -2,13 +2,23 @@
 
 from __future__ import annotations
 
-from typing import Callable
+from enum import StrEnum
+from typing import Any, Callable
 
 import numpy as np
 
 from stmcts.components import check
 from stmcts.predictor import PredictorKind, predict
 from stmcts.world.grid import Grid
+
+
+class Prediction(StrEnum):
+    """How the look-ahead predicts the field."""
+
+    auto = "auto"  # the model's own prediction where it has one (transport), else median_shift
+    median_shift = "median_shift"  # the paper's predictor on the grid (stmcts/predictor.py)
+    advect = "advect"  # semi-Lagrangian on the grid
+    model = "model"  # the model's own prediction (transport: its samples carried further)
 
 MAX_LOOKAHEAD = 1000  # steps
 
@@ -38,11 +48,22 @@ def lookahead_span(lookahead: str | int, t: int, action_index: int, data_time: f
 
 
 def predicted_field(
-    estimate: np.ndarray, velocity_at: Callable[[int], np.ndarray], grid: Grid, lookahead: str, predictor: PredictorKind,
-    t: int, s: int, data_time: float | None,
+    gp: Any, velocity_at: Callable[[int], np.ndarray], grid: Grid, lookahead: str, prediction: Prediction,
+    t: int, s: int, data_time: float | None, ahead: Callable[[float], Any] | None = None,
 ) -> np.ndarray:
-    """The estimate (ny, nx) carried ahead by `velocity_at` (t -> (ny, nx, 2)) as `lookahead` says."""
+    """The estimate of `gp` on the grid (ny, nx), carried ahead as `lookahead` says: by the
+    model itself (`ahead`, for Prediction.model, or auto when the model has one), or by the grid
+    predictor with the current `velocity_at` (t -> (ny, nx, 2))."""
     start, steps = lookahead_span(lookahead, t, s, data_time)
+    use_model = prediction is Prediction.model or (prediction is Prediction.auto and ahead is not None)
+    if use_model:
+        if ahead is None:
+            raise ValueError("predictor=model needs a model that predicts ahead (model=transport)")
+        # the model's posterior describes step t: carry it from t to the look-ahead's target
+        target = start + steps - float(t)
+        return (ahead(target) if target > 0 else gp).predict_mean_grid(grid.axis)
+    estimate = gp.predict_mean_grid(grid.axis)
     if steps == 0:
         return estimate
-    return predict(estimate, velocity_at, start, steps, grid, predictor)
+    kind = PredictorKind.median_shift if prediction is Prediction.auto else PredictorKind(prediction.value)
+    return predict(estimate, velocity_at, start, steps, grid, kind)

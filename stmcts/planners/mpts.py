@@ -8,21 +8,21 @@ from typing import ClassVar
 
 import numpy as np
 
-from stmcts.planners.lookahead import check_lookahead, predicted_field
+from stmcts.planners.lookahead import Prediction, check_lookahead, predicted_field
 from stmcts.planners.pareto import ParetoMCTS
 from stmcts.planners.protocol import View
-from stmcts.predictor import PredictorKind
 
 
 @dataclass
 class MPTS(ParetoMCTS):
     """lookahead: 'action_index' (the paper: the s-th action of a step uses the forecast τ = s
         steps ahead), 'data_age' (to t + s from the time of the model's data), or an integer τ.
-    predictor: median_shift (the paper) or advect (semi-Lagrangian).
+    predictor: auto (the model's own prediction where it has one, model=transport; else the
+        paper's median_shift), median_shift, advect (semi-Lagrangian), or model.
     """
 
     lookahead: str = "action_index"
-    predictor: PredictorKind = PredictorKind.median_shift
+    predictor: Prediction = Prediction.auto
 
     name: ClassVar[str] = "mpts"
 
@@ -35,6 +35,5 @@ class MPTS(ParetoMCTS):
         return self.ctx.forecast.on_grid(t)
 
     def hotspot_field(self, view: View) -> np.ndarray | None:
-        estimate = view.gp.predict_mean_grid(self.ctx.grid.axis)
-        return predicted_field(estimate, self.velocity, self.ctx.grid, self.lookahead, self.predictor, view.t, view.s,
-                               view.data_time)
+        return predicted_field(view.gp, self.velocity, self.ctx.grid, self.lookahead, self.predictor, view.t, view.s,
+                               view.data_time, view.ahead)

@@ -10,7 +10,7 @@ figures).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
@@ -46,13 +46,15 @@ class PlannerContext:
 @dataclass(frozen=True)
 class View:
     """One decision: the model's posterior for the present, the pose (x, y, heading) [m, rad],
-    step t, the action's index s within the step, and the time the model's data describe."""
+    step t, the action's index s within the step, the time the model's data describe, and, for a
+    model that can predict itself (transport), ``ahead(steps)``: its posterior `steps` ahead."""
 
     gp: GaussianProcess
     pose: np.ndarray
     t: int
     s: int
     data_time: float | None = None
+    ahead: Callable[[float], Any] | None = None
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from stmcts.components import check, finite, nonnegative
 from stmcts.planners.problem import PathProblem
 from stmcts.planners.protocol import Decision, PlannerContext, View
 from stmcts.planners.search import Backup, FinalRule, SearchParams, Selection, search
-from stmcts.rewards import PathInformation
+from stmcts.rewards import OutsideAnchors, PathInformation
 
 MAX_HORIZON = 1000  # edges
 
@@ -30,6 +30,9 @@ class TreePlanner:
     backup: sum (the paper) or horizon (returns of equal length; :mod:`search`).
     horizon: edges from the root with backup=horizon; null: 1 + rollout_depth.
     tie_tolerance: values closer than this are ties, broken by the rng; 0: exact.
+    arv_compress_above: with more samples than this (a long-memory model), the ARV's data part
+        is compressed onto anchors around the robot (:func:`stmcts.rewards.compress`, error below
+        1e-7 of the prior variance, tested); null: always exact.
     """
 
     iterations: int = 200
@@ -40,6 +43,7 @@ class TreePlanner:
     backup: Backup = Backup.sum
     horizon: int | None = None
     tie_tolerance: float = 1e-6
+    arv_compress_above: int | None = 256
 
     selection: ClassVar[Selection] = Selection.pareto_ucb
     name: ClassVar[str] = "tree"
@@ -54,6 +58,8 @@ class TreePlanner:
             check(1 <= self.horizon <= MAX_HORIZON, "horizon", self.horizon, f"null or an integer in [1, {MAX_HORIZON}]")
         t = self.tie_tolerance
         check(finite(t) and 0 <= t <= 0.01, "tie_tolerance", t, "a number in [0, 0.01]")
+        if self.arv_compress_above is not None:
+            check(self.arv_compress_above >= 1, "arv_compress_above", self.arv_compress_above, "null or an integer >= 1")
 
     # ------------------------------------------------------------------------------------------
     def reset(self, ctx: PlannerContext) -> None:
@@ -75,14 +81,21 @@ class TreePlanner:
         """The field (ny, nx) whose mean over a path is the hotspot reward; None: ARV only."""
         return None
 
-    def problem(self, view: View) -> PathProblem:
-        info = PathInformation(view.gp, self.ctx.library)
+    def problem(self, view: View, compress: bool = True) -> PathProblem:
+        above = self.arv_compress_above if compress else None
+        info = PathInformation(view.gp, self.ctx.library, centre=view.pose, compress_above=above)
         field = self.hotspot_field(view)
         return PathProblem(self.ctx.library, self.ctx.bounds, info, field, self.ctx.grid, self.arv_condition_on_path)
 
     def plan(self, view: View, rng: np.random.Generator) -> Decision:
         problem = self.problem(view)
-        result = search(problem, problem.root(view.pose), self.search_params(), rng)
+        state = rng.bit_generator.state
+        try:
+            result = search(problem, problem.root(view.pose), self.search_params(), rng)
+        except OutsideAnchors:  # the tree left the compressed data's square: again, exactly
+            rng.bit_generator.state = state
+            problem = self.problem(view, compress=False)
+            result = search(problem, problem.root(view.pose), self.search_params(), rng)
         peak = None
         if problem.field is not None:  # where the (predicted) hotspot reward is highest, for plots
             peak = tuple(float(v) for v in self._grid_points[int(np.argmax(problem.field))])

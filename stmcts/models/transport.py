@@ -1,0 +1,153 @@
+"""A GP whose past samples are carried to the present by the *forecast* current.
+
+The paper's model is spatial only and reset every step ("the spatiotemporal correlation is not
+modeled"), so it forgets what it learned a step ago and its estimate trails a moving hotspot. This
+model keeps the samples of the last `memory` steps and moves each one with the forecast current,
+integrated from the time it was taken at its own position, one step at a time as the hotspot
+moves (Eq. 10): x ← x + v̂(k, x) for k = t_i, ..., t − 1. A spatially varying current moves each
+sample differently.
+
+A transported sample is only as good as the forecast that carried it. With the forecast error
+ε_k (std σ per component, the forecast's own error model), a sample a steps old sits off by
+δ = Σ_k ε_k, Var δ = σ² S(a) per component, with S(a) = a for errors independent between steps
+and S(a) = a + 2 Σ_{j<a} (a − j) ρ^j for the AR(1) errors of ``forecast.error_persistence`` ρ
+(coherent along the sample's path for ``field`` and ``bias``; the ``cell`` error of successive
+cells is independent, so S(a) = a there). Under the GP prior, the value at the transported point
+differs from the sample by E[(f(x + δ) − f(x))²] = 2σ_f² s²/(l² + s²), s² = Var δ, the exact
+expectation for the SE kernel and δ ~ N(0, s² I); that is added to the sample's noise variance.
+No constant is tuned: a perfect forecast leaves every sample at the sensor's noise.
+
+The posterior at step t is a GP over the plane whose data are the transported samples; MPTS's
+look-ahead with this model transports them further (:meth:`TransportModel.ahead`), so the shift
+to the present is applied once, by the model, and the look-ahead's shift once more, by the same
+transport.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solve_triangular
+
+from stmcts.components import check
+from stmcts.gp import Posterior, grow_factor, robust_cholesky, se_kernel
+from stmcts.models.protocol import ModelContext
+
+MAX_MEMORY = 10_000  # steps
+
+
+def position_variance_steps(age: np.ndarray, kind: str, rho: float) -> np.ndarray:
+    """S(a): the variance of a sample's transported position, in units of the forecast error's
+    variance per component, for ages a (n,) [steps] (module docstring)."""
+    a = np.asarray(age, dtype=float)
+    if rho == 0.0 or kind == "cell":
+        return a
+    # a + 2 Σ_{j=1}^{a-1} (a - j) ρ^j, in closed form
+    r = rho
+    geo = r * (a * (1 - r) - (1 - r**a)) / (1 - r) ** 2
+    return a + 2.0 * geo
+
+
+@dataclass
+class TransportModel:
+    """Samples of the last `memory` steps, each carried to the present by the forecast current."""
+
+    memory: int = 30  # [steps] a sample is kept
+
+    def __post_init__(self) -> None:
+        check(isinstance(self.memory, int) and 1 <= self.memory <= MAX_MEMORY, "memory", self.memory,
+              f"an integer in [1, {MAX_MEMORY}]")
+
+    def reset(self, ctx: ModelContext) -> None:
+        self.ctx = ctx
+        gp = ctx.new_gp()
+        self.lengthscale, self.signal_var, self.noise_var = gp.lengthscale, gp.signal_var, gp.noise_var
+        self.normalize_y = gp.normalize_y
+        self._X = np.zeros((0, 2))  # positions carried to step self._now
+        self._y = np.zeros(0)
+        self._t = np.zeros(0, dtype=np.int64)  # the step each sample was taken at
+        self._now = 0
+        self._L = self._Linv = None  # factor of the current samples, or None: refactorise
+        self._post: Posterior | None = None
+
+    # ------------------------------------------------------------------------------------------
+    def _extra_noise(self, ages: np.ndarray) -> np.ndarray:
+        """Each sample's added noise variance (normalised units) for its age (module docstring)."""
+        f = self.ctx.forecast
+        std = float(getattr(f, "noise_std", 0.0))
+        if std == 0.0:
+            return np.zeros(ages.shape)
+        s2 = std**2 * position_variance_steps(ages, str(getattr(f, "kind", "field")), float(getattr(f, "persistence", 0.0)))
+        return 2.0 * self.signal_var * s2 / (self.lengthscale**2 + s2)
+
+    def _advance(self, t: int) -> None:
+        """Carry every sample to step t and drop the ones older than `memory`."""
+        while self._now < t:
+            if self._X.shape[0]:
+                self._X = self._X + self.ctx.forecast(self._now, self._X)
+            self._now += 1
+            keep = self._now - self._t < self.memory
+            if not keep.all():
+                self._X, self._y, self._t = self._X[keep], self._y[keep], self._t[keep]
+            self._L = self._Linv = None
+            self._post = None
+
+    def _factorise(self) -> None:
+        K = se_kernel(self._X, self._X, self.lengthscale, self.signal_var)
+        K[np.diag_indices_from(K)] += self.noise_var + self._extra_noise(self._now - self._t)
+        self._L = robust_cholesky(K)
+        self._Linv = solve_triangular(self._L, np.eye(self._X.shape[0]), lower=True) if self._X.shape[0] else np.zeros((0, 0))
+
+    def observe(self, X: np.ndarray, y: np.ndarray, t: int) -> None:
+        self._advance(t)
+        X = np.asarray(X, dtype=float).reshape(-1, 2)
+        if X.shape[0] == 0:
+            return
+        if self._L is not None:  # new samples are fresh (age 0): grow the factor, O(n² m)
+            K_nn = se_kernel(X, X, self.lengthscale, self.signal_var)
+            K_nn[np.diag_indices_from(K_nn)] += self.noise_var
+            K_on = se_kernel(self._X, X, self.lengthscale, self.signal_var)
+            self._L, self._Linv = grow_factor(self._L, self._Linv, K_on, K_nn)
+        self._X = np.vstack([self._X, X])
+        self._y = np.concatenate([self._y, np.asarray(y, dtype=float).reshape(-1)])
+        self._t = np.concatenate([self._t, np.full(X.shape[0], t, dtype=np.int64)])
+        self._post = None
+
+    def at(self, t: int) -> Posterior:
+        self._advance(t)
+        if self._post is None:
+            if self._L is None:
+                self._factorise()
+            self._post = self._posterior(self._X)
+        return self._post
+
+    def _posterior(self, X: np.ndarray) -> Posterior:
+        y = self._y
+        scale = float(np.sqrt(np.mean(y * y))) if (self.normalize_y and y.size) else 1.0
+        if not np.isfinite(scale) or scale < 1e-300:
+            scale = 1.0
+        yn = y / scale
+        z = self._Linv @ yn
+        alpha = self._Linv.T @ z
+        n = y.size
+        lml = float(-0.5 * z @ z - np.sum(np.log(np.diag(self._L))) - 0.5 * n * np.log(2 * np.pi)) if n else 0.0
+        noise = self.noise_var + self._extra_noise(self._now - self._t)
+        return Posterior(X, alpha, self._Linv, self.lengthscale, self.signal_var, self.noise_var, scale, lml, noise)
+
+    def data_time(self, t: int) -> float | None:
+        return float(t) if self._y.size else None
+
+    def ahead(self, t: int, steps: float) -> Posterior:
+        """The posterior of step t with every sample carried `steps` further by the forecast (the
+        look-ahead of MPTS): the same weights, the kernel centres moved. Fractional steps move by
+        the fraction of that step's velocity."""
+        post = self.at(t)
+        X, k, left = post.X_, t, float(steps)
+        while left > 1e-9 and X.shape[0]:
+            frac = min(1.0, left)
+            v = self.ctx.forecast(k, X)
+            X = X + (v if frac == 1.0 else frac * v)
+            k, left = k + 1, left - frac
+        return Posterior(X, post.beta_, post.inverse_factor(), post.lengthscale, post.signal_var, post.noise_var,
+                         post.y_scale_, post.log_marginal_likelihood(), post.data_noise_)

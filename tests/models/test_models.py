@@ -1,0 +1,216 @@
+"""The field models against independent references: transport against a brute-force transport
+of each sample and scikit-learn with per-sample noise; the space-time kernel against
+scikit-learn's product kernel over (x, y, t); the shift applied exactly once; the ARV's
+compression against the full conditioning."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from sklearn.gaussian_process import GaussianProcessRegressor
+from sklearn.gaussian_process.kernels import RBF, ConstantKernel
+
+from stmcts.config import Config, ForecastConfig, MissionConfig
+from stmcts.gp import GaussianProcess, se_kernel
+from stmcts.mission import make_library, nlpd, predictive_variance_on_grid, run_mission
+from stmcts.models.protocol import ModelContext
+from stmcts.models.spacetime import SpaceTimeModel
+from stmcts.models.transport import TransportModel, position_variance_steps
+from stmcts.models.window import WindowModel
+from stmcts.rewards import PathInformation
+from stmcts.world.currents import VortexCurrent
+from stmcts.world.forecast import ForecastCurrent
+from stmcts.world.grid import Grid
+from stmcts.world.streams import spawn_streams
+
+ELL, SF2, SN2 = 10.0, 1.0, 0.01
+
+
+def context(forecast):
+    return ModelContext(lambda: GaussianProcess(ELL, SF2, SN2, normalize_y=False), False, Grid(), forecast, 1e-5, 5)
+
+
+def feed(model, steps=6, per_step=3, seed=0):
+    """Random samples: `per_step` actions of 4 points each per step; returns them with their steps."""
+    rng = np.random.default_rng(seed)
+    data = []
+    for t in range(steps):
+        for _ in range(per_step):
+            X = rng.uniform(-40, 40, (4, 2))
+            y = np.sin(X[:, 0] / 9.0) + 0.1 * rng.standard_normal(4)
+            model.observe(X, y, t)
+            data.append((X, y, t))
+    return data
+
+
+@pytest.mark.parametrize("error, rho", [("field", 0.0), ("bias", 0.8), ("cell", 0.5)])
+def test_transport_equals_a_brute_force_transport_of_each_sample(error, rho):
+    """A spatially varying current (a vortex) and a noisy forecast: each sample is carried from
+    its own step at its own position, and the posterior is sklearn's with per-sample noise."""
+    fc = ForecastCurrent(VortexCurrent(), Grid(), spawn_streams(3)[0], 0.6, error, 25.0, rho)
+    model = TransportModel(memory=4)
+    model.reset(context(fc))
+    data = feed(model, steps=7)
+    now = 7
+    post = model.at(now)
+    X, y, noise = [], [], []
+    for Xi, yi, ti in data:
+        if now - ti >= 4:
+            continue  # older than the memory
+        for x0 in Xi:
+            x = x0.copy()
+            for k in range(ti, now):  # Euler steps with the forecast at the sample's own position
+                x = x + fc(k, x[None, :])[0]
+            X.append(x)
+            a = now - ti
+            s2 = 0.36 * position_variance_steps(np.array([a]), error, rho)[0]
+            noise.append(SN2 + 2 * SF2 * s2 / (ELL**2 + s2))
+        y.extend(yi)
+    X, y, noise = np.array(X), np.array(y), np.array(noise)
+    np.testing.assert_allclose(post.X_, X, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(post.data_noise_, noise, rtol=1e-12)
+    sk = GaussianProcessRegressor(ConstantKernel(SF2, "fixed") * RBF(ELL, "fixed"), alpha=noise, optimizer=None)
+    sk.fit(X, y)
+    Xs = np.random.default_rng(1).uniform(-50, 50, (40, 2))
+    mu, cov = sk.predict(Xs, return_cov=True)
+    m, c = post.predict(Xs, full_cov=True)
+    np.testing.assert_allclose(m, mu, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(c, cov, rtol=1e-8, atol=1e-10)
+
+
+def test_position_variance_is_the_ar1_sum():
+    rho = 0.7
+    for a in range(0, 8):
+        brute = sum(rho ** abs(i - j) for i in range(a) for j in range(a))
+        assert position_variance_steps(np.array([a]), "field", rho)[0] == pytest.approx(brute, rel=1e-12, abs=1e-12)
+    assert position_variance_steps(np.array([5]), "cell", rho)[0] == 5.0
+
+
+def test_spacetime_posterior_matches_sklearn_product_kernel_over_x_y_t():
+    model = SpaceTimeModel(time_lengthscale=3.0, min_correlation=0.1)
+    model.reset(context(None))
+    data = feed(model, steps=8)
+    now = 8
+    post = model.at(now)
+    keep = [(X, y, t) for X, y, t in data if np.exp(-0.5 * ((now - t) / 3.0) ** 2) >= 0.1]
+    Xt = np.vstack([np.column_stack([X, np.full(len(X), t)]) for X, _, t in keep])
+    y = np.concatenate([y for _, y, _ in keep])
+    assert post.n == len(y) < sum(len(d[1]) for d in data)  # the oldest samples were dropped
+    k = ConstantKernel(SF2, "fixed") * RBF([ELL, ELL, 3.0], "fixed")
+    sk = GaussianProcessRegressor(k, alpha=SN2, optimizer=None).fit(Xt, y)
+    Xs = np.random.default_rng(2).uniform(-50, 50, (30, 2))
+    mu, cov = sk.predict(np.column_stack([Xs, np.full(30, now)]), return_cov=True)
+    m, c = post.predict(Xs, full_cov=True)
+    np.testing.assert_allclose(m, mu, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(c, cov, rtol=1e-8, atol=1e-10)
+    # the grid views agree with the pointwise ones
+    g = Grid(-20, 20, 5.0)
+    np.testing.assert_allclose(post.predict_mean_grid(g.axis).ravel(), post.predict(g.points())[0], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(post.predict_var_grid(g.axis).ravel(), post.predict(g.points())[1], rtol=1e-8, atol=1e-12)
+
+
+def _centre(field, grid):
+    w = np.maximum(field - np.median(field), 0).ravel()
+    return w @ grid.points() / w.sum()
+
+
+def test_transport_applies_the_shift_exactly_once():
+    """With a perfect forecast and the paper's uniform current, the transport model's estimate
+    at step t sits on the true centre m_t, and its look-ahead s steps on m_{t+s}; a window model's
+    estimate lags a step behind."""
+    base = Config(seed=1, mission=MissionConfig(steps=14), forecast=ForecastConfig(noise_std=0.0),
+                  planner={"_target_": "stmcts.planners.mpts.MPTS", "iterations": 60})
+    grid = Grid()
+    seen = {}
+    import stmcts.mission as mission
+
+    view = mission.View
+
+    def spy(gp, pose, t, s, data_time=None, ahead=None):
+        seen[(t, s)] = (gp.predict_mean_grid(grid.axis), ahead(2).predict_mean_grid(grid.axis) if ahead else None, data_time)
+        return view(gp, pose, t, s, data_time, ahead)
+
+    mission.View = spy
+    try:
+        m = run_mission(dataclasses.replace(base, model=TransportModel(memory=30))).metrics
+    finally:
+        mission.View = view
+    centres = {r["step"]: np.array([r["hotspot_x"], r["hotspot_y"]]) for r in m}
+    v = 5 * np.array([[np.cos(2 * np.pi * k / 60), np.sin(2 * np.pi * k / 60)] for k in range(20)])
+    for t in range(8, 14):
+        if m[t]["distance"] > 12:  # the estimate must have the hotspot in it
+            continue
+        est, ahead, data_time = seen[(t, 1)]
+        assert data_time == t
+        assert np.linalg.norm(_centre(est, grid) - centres[t]) < 2.0
+        assert np.linalg.norm(_centre(ahead, grid) - (centres[t] + v[t] + v[t + 1])) < 2.0
+
+
+def test_compressed_arv_is_within_its_documented_bound_of_the_full_conditioning():
+    """A transport posterior of some 800 samples: the explained covariance from the anchors is
+    within 2e-6 of the prior variance of the full conditioning, for points up to 17 m from the
+    robot, and ARVs (single and along a path) agree to 1e-3."""
+    cfg = Config(seed=1, mission=MissionConfig(steps=26), model=TransportModel(memory=30),
+                 planner={"_target_": "stmcts.planners.mpts.MPTS", "iterations": 10})
+    import stmcts.mission as mission
+
+    captured, view = {}, mission.View
+
+    def spy(gp, pose, t, s, data_time=None, ahead=None):
+        captured.update(gp=gp, pose=pose)
+        return view(gp, pose, t, s, data_time, ahead)
+
+    mission.View = spy
+    try:
+        run_mission(cfg)
+    finally:
+        mission.View = view
+    gp, pose = captured["gp"], captured["pose"]
+    assert gp.n > 600
+    lib = make_library(cfg)
+    exact = PathInformation(gp, lib)
+    comp = PathInformation(gp, lib, centre=pose, compress_above=256)
+    assert comp.root.P.shape[0] < gp.n
+    rng = np.random.default_rng(0)
+    Xs = pose[:2] + rng.uniform(-17, 17, (300, 2))
+    Ve = exact.root.LD @ se_kernel(gp.X_, Xs, gp.lengthscale, gp.signal_var)
+    Vc = comp.root.LD @ se_kernel(comp.root.P, Xs, gp.lengthscale, gp.signal_var)
+    assert np.abs(np.einsum("ij,ij->j", Vc, Vc) - np.einsum("ij,ij->j", Ve, Ve)).max() < 2e-6 * gp.signal_var
+    for _ in range(50):
+        r, a = rng.uniform(0, 12), rng.uniform(0, 2 * np.pi)
+        p = np.array([pose[0] + r * np.cos(a), pose[1] + r * np.sin(a), rng.uniform(-3, 3)])
+        k = int(rng.integers(11))
+        X = lib.place_points(p, k)
+        (ve, fe), (vc, fc) = exact.single(exact.root, k, X), comp.single(comp.root, k, X)
+        assert vc == pytest.approx(ve, rel=1e-3)
+        X2 = lib.place_points(lib.end_pose(p, k), 3)
+        v2e = exact.single(exact.extend(exact.root, fe, X), 3, X2)[0]
+        v2c = comp.single(comp.extend(comp.root, fc, X), 3, X2)[0]
+        assert v2c == pytest.approx(v2e, rel=1e-3)
+
+
+def test_the_coarse_variance_moves_the_nlpd_by_less_than_2e3_nats():
+    rng = np.random.default_rng(4)
+    X = rng.uniform(-60, 60, (400, 2))
+    y = np.exp(-np.sum((X - [10, -20]) ** 2, axis=1) / 100.0) + 0.01 * rng.standard_normal(400)
+    gp = GaussianProcess(10.0, 1.0, 0.01).fit(X, y)
+    grid = Grid()
+    exact = gp.predict_var_grid(grid.axis)
+    approx = predictive_variance_on_grid(gp, grid)
+    truth = np.exp(-np.sum((grid.points() - [10, -20]) ** 2, axis=1) / 100.0)
+    mean = gp.predict_mean_grid(grid.axis).ravel()
+    noise = gp.noise_var * gp.y_scale_**2
+    a = nlpd(truth, mean, exact.ravel() + noise)
+    b = nlpd(truth, mean, approx.ravel())
+    assert gp.n > 256 and abs(a - b) < 2e-3
+
+
+@pytest.mark.parametrize("model", [WindowModel(), TransportModel(memory=5), SpaceTimeModel()])
+def test_every_planner_works_with_every_model(model):
+    from test_parts import PLANNERS, compose
+
+    for planner in PLANNERS:
+        cfg = compose([f"planner={planner}", "mission.steps=3", "mission.actions_per_step=2"]
+                      + ([] if planner in ("greedy", "lawnmower") else ["planner.iterations=5"]))
+        t = run_mission(dataclasses.replace(cfg, model=model)).metrics
+        assert np.isfinite([r["rmse"] for r in t]).all() and np.isfinite([r["nlpd"] for r in t]).all(), planner
