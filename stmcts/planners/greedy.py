@@ -29,6 +29,7 @@ class Greedy:
     baseline: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
+        self.predictor = Prediction(self.predictor)
         check_lookahead(self.lookahead)
         t = self.tie_tolerance
         check(finite(t) and 0 <= t <= 0.01, "tie_tolerance", t, "a number in [0, 0.01]")

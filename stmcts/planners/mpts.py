@@ -28,6 +28,7 @@ class MPTS(ParetoMCTS):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        self.predictor = Prediction(self.predictor)
         check_lookahead(self.lookahead)
 
     def velocity(self, t: int) -> np.ndarray:

@@ -276,7 +276,8 @@ def _final_action(tree: _Tree, params: SearchParams, rng: np.random.Generator) -
     acts = [tree.action[c] for c in nodes]
     tol, D = params.tie_tolerance, tree.n_objectives
     scaled = _Scale(tree, 1, params).means(tree, nodes)
-    if tol > 0.0 or params.span_floor:
+    floors = any(f > 0.0 for f in params.span_floor)
+    if tol > 0.0 or floors:
         front = _front(scaled, tol)
     else:  # exact, on the raw means (the paper)
         front = pareto_front(np.array(tree.returns)[nodes] / np.array(tree.visits)[nodes][:, None]).tolist()
@@ -285,7 +286,7 @@ def _final_action(tree: _Tree, params: SearchParams, rng: np.random.Generator) -
     elif params.final is FinalRule.most_visited:
         v = [tree.visits[c] for c in nodes]
         best = [i for i, x in enumerate(v) if x == max(v)]
-    elif D == 1 and tol == 0.0 and not params.span_floor:  # exact, on the raw means
+    elif D == 1 and tol == 0.0 and not floors:  # exact, on the raw means
         best = _top([tree.returns[c][0] / tree.visits[c] for c in nodes], 0.0)
     else:
         best = _top([sum(m) for m in scaled], tol)

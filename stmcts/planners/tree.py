@@ -3,7 +3,9 @@ plan step (build the decision's problem, search, report)."""
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import ClassVar
 
 import numpy as np
@@ -15,6 +17,29 @@ from stmcts.planners.search import Backup, FinalRule, SearchParams, Selection, s
 from stmcts.rewards import OutsideAnchors, PathInformation
 
 MAX_HORIZON = 1000  # edges
+log = logging.getLogger("stmcts")
+_COMPILED: list = []  # [the compiled search, or None if it cannot be had]
+
+
+def compiled_search():
+    """stmcts.planners.core.search, imported (and compiled, or loaded from Numba's cache) on
+    first use; None, after one warning naming the cause, if Numba is missing or fails (the
+    reference search then runs: the same decisions, slower)."""
+    if not _COMPILED:
+        try:
+            from stmcts.planners import core
+
+            _COMPILED.append(core.search)
+        except Exception as e:  # noqa: BLE001 - no numba, an unsupported CPU, a failed compile
+            log.warning("the compiled search is unavailable (%s: %s); using the Python search",
+                        type(e).__name__, str(e).splitlines()[0] if str(e) else "")
+            _COMPILED.append(None)
+    return _COMPILED[0]
+
+
+class Core(StrEnum):
+    compiled = "compiled"
+    python = "python"
 
 
 @dataclass
@@ -32,7 +57,9 @@ class TreePlanner:
     tie_tolerance: values closer than this are ties, broken by the rng; 0: exact.
     arv_compress_above: with more samples than this (a long-memory model), the ARV's data part
         is compressed onto anchors around the robot (:func:`stmcts.rewards.compress`, error below
-        1e-7 of the prior variance, tested); null: always exact.
+        2e-6 of the prior variance, tested); null: always exact.
+    core: compiled (the Numba search, :mod:`stmcts.planners.core`; the default) or python (the
+        reference search; also used where the compiled one does not apply: a time budget).
     """
 
     iterations: int = 200
@@ -44,12 +71,14 @@ class TreePlanner:
     horizon: int | None = None
     tie_tolerance: float = 1e-6
     arv_compress_above: int | None = 256
+    core: Core = Core.compiled
 
     selection: ClassVar[Selection] = Selection.pareto_ucb
     name: ClassVar[str] = "tree"
     baseline: ClassVar[bool] = False
 
     def __post_init__(self) -> None:
+        self.final, self.backup, self.core = FinalRule(self.final), Backup(self.backup), Core(self.core)
         check(self.iterations >= 1, "iterations", self.iterations, "an integer >= 1")
         check(self.rollout_depth >= 0, "rollout_depth", self.rollout_depth, "an integer >= 0")
         if self.time_budget_ms is not None:
@@ -87,15 +116,33 @@ class TreePlanner:
         field = self.hotspot_field(view)
         return PathProblem(self.ctx.library, self.ctx.bounds, info, field, self.ctx.grid, self.arv_condition_on_path)
 
+    def _search(self, problem: PathProblem, pose: np.ndarray, rng: np.random.Generator):
+        params = self.search_params()
+        if self.core is Core.compiled and (fast := compiled_search()) is not None:
+            from stmcts.planners.core import supports
+
+            if supports(problem, params):
+                try:
+                    return fast(problem, pose, params, rng)
+                except Exception as e:
+                    from numba.core.errors import NumbaError
+
+                    if not isinstance(e, NumbaError):
+                        raise
+                    log.warning("the compiled search failed to compile (%s); using the Python search",
+                                str(e).splitlines()[0] if str(e) else type(e).__name__)
+                    _COMPILED[0] = None
+        return search(problem, problem.root(pose), params, rng)
+
     def plan(self, view: View, rng: np.random.Generator) -> Decision:
         problem = self.problem(view)
         state = rng.bit_generator.state
         try:
-            result = search(problem, problem.root(view.pose), self.search_params(), rng)
+            result = self._search(problem, view.pose, rng)
         except OutsideAnchors:  # the tree left the compressed data's square: again, exactly
             rng.bit_generator.state = state
             problem = self.problem(view, compress=False)
-            result = search(problem, problem.root(view.pose), self.search_params(), rng)
+            result = self._search(problem, view.pose, rng)
         peak = None
         if problem.field is not None:  # where the (predicted) hotspot reward is highest, for plots
             peak = tuple(float(v) for v in self._grid_points[int(np.argmax(problem.field))])

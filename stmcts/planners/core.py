@@ -1,0 +1,850 @@
+"""The compiled search: :func:`stmcts.planners.search.search` on a :class:`PathProblem`, in Numba.
+
+The Python search is the reference and the generic path (any :class:`Problem`, a user's
+planner); this module runs the same algorithm for the informative-path-planning problem of one
+decision with the tree in preallocated arrays, in the style of mctx. It draws from the planner's
+``numpy.random.Generator`` exactly as the reference does (Numba implements NumPy's algorithms
+for ``integers``, and :func:`_shuffle` draws as ``permutation`` does), so with the same rng the two make the same decisions;
+their arithmetic differs in the last bits (Cholesky factors and solves written out here instead
+of LAPACK's), and the search's tie tolerance keeps that from deciding anything (tested on the
+benchmark's decisions and on whole missions).
+
+Layout of the tree (node 0 is the root, one node per iteration):
+
+* statistics: parent, depth, visits, action, returns (N, D), edge rewards (N, D), the expanded
+  children in action order (N, K) and the untried valid actions (N, K, popped from the end);
+* the robot's pose per node (N, 3);
+* the ARV conditioning of a node is the data's (shared) plus one block of rows per edge on its
+  path (Conditioning in :mod:`stmcts.rewards`): node i stores only its own edge's block,
+  Hbuf[i, :m_i, :nD + a_i] and its points Xbuf[i, :m_i]; the full conditioning is read by
+  walking up the tree.
+
+The compile takes about 10 s once and is cached on disk (Numba's ``cache=True``); later imports
+load it in well under a second.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numba.np.random.random_methods import random_interval  # what Generator.shuffle draws with
+
+# Selection rules and final rules, as small integers.
+UCB1, PARETO_UCB = 0, 1
+FINAL_FRONT, FINAL_MOST_VISITED, FINAL_BEST_MEAN = 0, 1, 2
+NAN = np.nan
+
+
+@njit(cache=True)
+def _shuffle(rng, a):
+    """In place, as ``rng.shuffle(a)`` does for a 1-D array (NumPy's and Numba's Fisher–Yates
+    with the same draws), without compiling Numba's n-dimensional shuffle (13 s)."""
+    for i in range(a.size - 1, 0, -1):
+        j = np.int64(random_interval(rng.bit_generator, i))
+        if i != j:
+            t = a[i]
+            a[i] = a[j]
+            a[j] = t
+
+
+# ---------------------------------------------------------------------------------------------
+# Geometry and fields
+# ---------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _place(local, count, pose, out):
+    """World points of one primitive (local (M, 2) robot frame, first `count`) at pose -> out."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    for j in range(count):
+        x, y = local[j, 0], local[j, 1]
+        out[j, 0] = x * c - y * s + pose[0]
+        out[j, 1] = x * s + y * c + pose[1]
+
+
+@njit(cache=True)
+def _end_pose(ends, k, pose, out):
+    x, y, th = pose[0], pose[1], pose[2]
+    dx, dy, dth = ends[k, 0], ends[k, 1], ends[k, 2]
+    c, s = math.cos(th), math.sin(th)
+    out[0] = x + c * dx - s * dy
+    out[1] = y + s * dx + c * dy
+    h = (th + dth + math.pi) % (2 * math.pi) - math.pi
+    out[2] = h
+
+
+@njit(cache=True)
+def _valid(local, counts, pose, lo, hi, reach, out, scratch):
+    """Validity (K,) of every primitive at pose; True for all when pose is reach from the edges."""
+    K = counts.shape[0]
+    r = reach + 1e-9
+    if lo + r <= pose[0] <= hi - r and lo + r <= pose[1] <= hi - r:
+        for k in range(K):
+            out[k] = True
+        return True
+    for k in range(K):
+        _place(local[k], counts[k], pose, scratch)
+        ok = True
+        for j in range(counts[k]):
+            if not (lo <= scratch[j, 0] <= hi and lo <= scratch[j, 1] <= hi):
+                ok = False
+                break
+        out[k] = ok
+    return False
+
+
+@njit(cache=True)
+def _hotspot_mean(table, lo, spacing, n, X, m):
+    """Mean over points X[:m] of the tabulated bilinear interpolant (stmcts.world.grid.Bilinear)."""
+    total = 0.0
+    for j in range(m):
+        u = (X[j, 0] - lo) / spacing
+        v = (X[j, 1] - lo) / spacing
+        u = min(max(u, 0.0), n - 1.0)
+        v = min(max(v, 0.0), n - 1.0)
+        i0 = min(int(u), n - 2)
+        j0 = min(int(v), n - 2)
+        fu, fv = u - i0, v - j0
+        c = j0 * (n - 1) + i0
+        total += table[c, 0] + table[c, 1] * fu + table[c, 2] * fv + table[c, 3] * fu * fv
+    return total / m
+
+
+@njit(cache=True)
+def _kernel(A, na, B, nb, inv2l2, sf2, out):
+    """out[:na, :nb] = σ_f² exp(−|A_i − B_j|² / 2l²)."""
+    for i in range(na):
+        for j in range(nb):
+            dx = A[i, 0] - B[j, 0]
+            dy = A[i, 1] - B[j, 1]
+            out[i, j] = sf2 * math.exp(-(dx * dx + dy * dy) * inv2l2)
+
+
+# ---------------------------------------------------------------------------------------------
+# Small dense linear algebra (m ≤ a primitive's sample count)
+# ---------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _cholesky(B, m, L):
+    """Lower Cholesky factor of B[:m, :m] into L; escalating jitter as robust_cholesky does."""
+    scale = 0.0
+    for i in range(m):
+        scale += B[i, i]
+    scale = max(scale / max(m, 1), 1e-300)
+    for jitter in (0.0, 1e-12, 1e-10, 1e-8, 1e-6, 1e-4):
+        ok = True
+        for i in range(m):
+            for j in range(i + 1):
+                s = B[i, j] + (jitter * scale if i == j else 0.0)
+                for k in range(j):
+                    s -= L[i, k] * L[j, k]
+                if i == j:
+                    if not (s > 0.0):
+                        ok = False
+                        break
+                    L[i, i] = math.sqrt(s)
+                else:
+                    L[i, j] = s / L[j, j]
+            if not ok:
+                break
+        if ok:
+            for i in range(m):
+                for j in range(i + 1, m):
+                    L[i, j] = 0.0
+            return True
+    return False
+
+
+@njit(cache=True)
+def _cho_solve(L, m, S, ncols, out):
+    """out[:m, :ncols] = (L L^T)^{-1} S[:m, :ncols]."""
+    for c in range(ncols):
+        for i in range(m):
+            s = S[i, c]
+            for k in range(i):
+                s -= L[i, k] * out[k, c]
+            out[i, c] = s / L[i, i]
+        for i in range(m - 1, -1, -1):
+            s = out[i, c]
+            for k in range(i + 1, m):
+                s -= L[k, i] * out[k, c]
+            out[i, c] = s / L[i, i]
+
+
+@njit(cache=True)
+def _tri_inv(L, m, out):
+    """out[:m, :m] = L^{-1} for lower-triangular L."""
+    for j in range(m):
+        for i in range(m):
+            out[i, j] = 0.0
+        out[j, j] = 1.0 / L[j, j]
+        for i in range(j + 1, m):
+            s = 0.0
+            for k in range(j, i):
+                s -= L[i, k] * out[k, j]
+            out[i, j] = s / L[i, i]
+
+
+@njit(cache=True)
+def _arv_of(S, m, noise, out_scale, Lw, Xw):
+    """tr(S B^{-1} S)/m · out_scale with B = S + σ² I (Eq. 4), ≥ 0."""
+    B = np.empty((m, m))
+    for i in range(m):
+        for j in range(m):
+            B[i, j] = S[i, j]
+        B[i, i] += noise
+    _cholesky(B, m, Lw)
+    _cho_solve(Lw, m, S, m, Xw)
+    total = 0.0
+    for i in range(m):
+        for j in range(m):
+            total += S[i, j] * Xw[i, j]
+    return max(total / m * out_scale, 0.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# The ARV conditioning along the tree
+# ---------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _chain(node, parent, cnode, out):
+    """Nodes whose edge blocks make up node's conditioning, root side first; returns their count."""
+    d = 0
+    u = cnode[node]
+    while u > 0:
+        out[d] = u
+        d += 1
+        u = cnode[parent[u]] if parent[u] >= 0 else 0
+    for i in range(d // 2):
+        out[i], out[d - 1 - i] = out[d - 1 - i], out[i]
+    return d
+
+
+@njit(cache=True)
+def _project(cond_nodes, nc, m_of, Hbuf, Xbuf, LD, Pd, X, m, inv2l2, sf2, Kd, Pp, Kp, VD, VA):
+    """V = L_P^{-1} K(P, X) for the conditioning chain: data rows VD[:q, :m] and path rows
+    VA[:a, :m]; returns a (the number of path points)."""
+    nD = Pd.shape[0]
+    Km = np.empty((nD, m))
+    _kernel(Pd, nD, X, m, inv2l2, sf2, Km)
+    VD[:, :m] = LD @ Km
+    for i in range(nD):
+        for c in range(m):
+            Kd[i, c] = Km[i, c]
+    a = 0
+    for b in range(nc):
+        u = cond_nodes[b]
+        mu = m_of[u]
+        for j in range(mu):
+            Pp[a + j, 0] = Xbuf[u, j, 0]
+            Pp[a + j, 1] = Xbuf[u, j, 1]
+        a += mu
+    if a == 0:
+        return 0
+    _kernel(Pp, a, X, m, inv2l2, sf2, Kp)
+    row = 0
+    for b in range(nc):
+        u = cond_nodes[b]
+        mu = m_of[u]
+        cols = row + mu  # path columns of this block
+        Hb = Hbuf[u]
+        for i in range(mu):
+            for c in range(m):
+                s = 0.0
+                for k in range(nD):
+                    s += Hb[i, k] * Kd[k, c]
+                for k in range(cols):
+                    s += Hb[i, nD + k] * Kp[k, c]
+                VA[row + i, c] = s
+        row += mu
+    return a
+
+
+@njit(cache=True)
+def _posterior_block(blocks, k, m, VD, q, VA, a, S):
+    """S = K(X, X) − VD^T VD − VA^T VA for primitive k's m points (Eq. 2)."""
+    for i in range(m):
+        for j in range(m):
+            s = blocks[k, i, j]
+            for r in range(q):
+                s -= VD[r, i] * VD[r, j]
+            for r in range(a):
+                s -= VA[r, i] * VA[r, j]
+            S[i, j] = s
+
+
+# ---------------------------------------------------------------------------------------------
+# Selection, fronts, ties
+# ---------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _snap(U, n, D, tol, out):
+    """stmcts.pareto.snap_ties for n rows of U (n, D) into out."""
+    for d in range(D):
+        order = np.empty(n, np.int64)
+        cnt = 0
+        for i in range(n):
+            if U[i, d] == U[i, d]:
+                order[cnt] = i
+                cnt += 1
+            out[i, d] = U[i, d]
+        # stable insertion sort by value
+        for i in range(1, cnt):
+            x = order[i]
+            j = i - 1
+            while j >= 0 and U[order[j], d] > U[x, d]:
+                order[j + 1] = order[j]
+                j -= 1
+            order[j + 1] = x
+        start = 0.0
+        have = False
+        for t in range(cnt):
+            i = order[t]
+            v = U[i, d]
+            if (not have) or v - start > tol:
+                start = v
+                have = True
+            out[i, d] = start
+
+
+@njit(cache=True)
+def _front2(U, n, keep):
+    """Sorted indices of the non-dominated rows of U (n, 2), ties all kept (pareto._sweep_2d);
+    NaN rows dropped. Returns the count written into keep."""
+    order = np.empty(n, np.int64)
+    cnt = 0
+    for i in range(n):
+        if U[i, 0] == U[i, 0] and U[i, 1] == U[i, 1]:
+            order[cnt] = i
+            cnt += 1
+    if cnt == 0:
+        return 0
+    # stable sort by (−u0, −u1)
+    for i in range(1, cnt):
+        x = order[i]
+        j = i - 1
+        while j >= 0 and (U[order[j], 0] < U[x, 0] or (U[order[j], 0] == U[x, 0] and U[order[j], 1] < U[x, 1])):
+            order[j + 1] = order[j]
+            j -= 1
+        order[j + 1] = x
+    first = order[0]
+    nk = 1
+    keep[0] = first
+    best2, best1 = U[first, 1], U[first, 0]
+    for t in range(1, cnt):
+        i = order[t]
+        u1, u2 = U[i, 0], U[i, 1]
+        if u2 > best2:
+            keep[nk] = i
+            nk += 1
+            best2, best1 = u2, u1
+        elif u2 == best2 and not (best1 > u1):
+            keep[nk] = i
+            nk += 1
+    for i in range(1, nk):  # ascending (insertion sort: cheaper to compile than ndarray.sort)
+        x = keep[i]
+        j = i - 1
+        while j >= 0 and keep[j] > x:
+            keep[j + 1] = keep[j]
+            j -= 1
+        keep[j + 1] = x
+    return nk
+
+
+@njit(cache=True)
+def _top(u, n, tol, keep):
+    top = -np.inf
+    for i in range(n):
+        if u[i] > top:
+            top = u[i]
+    nk = 0
+    for i in range(n):
+        if u[i] >= top - tol:
+            keep[nk] = i
+            nk += 1
+    return nk
+
+
+@njit(cache=True)
+def _spans(lo, hi, edges, depth, D, tol, floor, out_lo, out_span):
+    for i in range(D):
+        l, h = lo[depth, i], hi[depth, i]
+        s = h - l
+        if tol > 0.0:
+            s = max(s, tol * max(abs(l), abs(h)))
+        if floor[i] > 0.0:
+            s = max(s, floor[i] * edges[depth])
+        out_lo[i] = l
+        out_span[i] = s
+
+
+@njit(cache=True)
+def _scaled_means(kids, nk, returns, visits, D, lo_d, span, out):
+    for t in range(nk):
+        c = kids[t]
+        n = float(visits[c])
+        for i in range(D):
+            s = span[i]
+            out[t, i] = (returns[c, i] / n - lo_d[i]) / s if s > 0 else 0.0
+
+
+# ---------------------------------------------------------------------------------------------
+# The search
+# ---------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _rollout(rng, node, rd, D, G, N, poses, parent, cnode, m_of, local, counts, lo, hi, reach, def_box, box, Hbuf, Xbuf, LD, Pd, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale, table, tlo, tspacing, tn, ends, work):
+    """`rd` random valid primitives from node, their rewards added into G (PathProblem.rollout,
+    the same draws); returns whether a point fell outside the anchors' box."""
+    valid, place_scratch, X2, chain, Kd, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose = work
+    q = LD.shape[0]
+    nD = Pd.shape[0]
+    outside = False
+    cur = N  # scratch slot for the rollout's states
+    poses[cur, :] = poses[node]
+    parent[cur] = node
+    cnode[cur] = cnode[node]
+    m_of[cur] = 0
+    state_cond = cur  # the conditioning chain of the rollout state: via cnode
+    b = -1
+    mb = 0
+    for j in range(rd):
+        _valid(local, counts, poses[cur], lo, hi, reach, valid, place_scratch)
+        acts = np.flatnonzero(valid)
+        if acts.size == 0:
+            break
+        a = acts[rng.integers(0, acts.size)]
+        m = counts[a]
+        _place(local[a], m, poses[cur], X2)
+        if def_box:
+            for jj in range(m):
+                if abs(X2[jj, 0] - box[0]) > box[2] or abs(X2[jj, 1] - box[1]) > box[2]:
+                    outside = True
+        nc = _chain(state_cond, parent, cnode, chain)
+        npath = _project(chain, nc, m_of, Hbuf, Xbuf, LD, Pd, X2, m, inv2l2, sf2, Kd, Pp, Kp, VD, VA)
+        if j > 0 and j + 1 == rd and condition_on_path:  # after b, by one Schur complement
+            _posterior_block(blocks, a, m, VD, q, VA, npath, S)
+            for ii in range(mb):
+                for cc in range(m):
+                    s = pairs[b, ii, a, cc]
+                    for rr in range(q):
+                        s -= VDb[rr, ii] * VD[rr, cc]
+                    for rr in range(npath):
+                        s -= VAb[rr, ii] * VA[rr, cc]
+                    C[ii, cc] = s
+            _cholesky(Bb, mb, Lw)
+            _cho_solve(Lw, mb, C, m, Xw)  # B_b^{-1} C
+            for ii in range(m):
+                for cc in range(m):
+                    s = 0.0
+                    for rr in range(mb):
+                        s += C[rr, ii] * Xw[rr, cc]
+                    S[ii, cc] -= s
+            arv = _arv_of(S, m, noise, out_scale, Lw, Xw)
+        else:
+            _posterior_block(blocks, a, m, VD, q, VA, npath, S)
+            arv = _arv_of(S, m, noise, out_scale, Lw, Xw)
+            # keep this primitive's factors for the next step's Schur complement
+            for rr in range(q):
+                for cc in range(m):
+                    VDb[rr, cc] = VD[rr, cc]
+            for rr in range(npath):
+                for cc in range(m):
+                    VAb[rr, cc] = VA[rr, cc]
+            for ii in range(m):
+                for cc in range(m):
+                    Bb[ii, cc] = S[ii, cc]
+                Bb[ii, ii] += noise
+        if D == 2:
+            G[0] += _hotspot_mean(table, tlo, tspacing, tn, X2, m)
+            G[1] += arv
+        else:
+            G[0] += arv
+        if j + 1 < rd:
+            _end_pose(ends, a, poses[cur], next_pose)
+            nxt = cur + 1
+            poses[nxt, :] = next_pose
+            parent[nxt] = state_cond
+            if condition_on_path and j + 2 < rd:  # the next step is not the last: extend
+                _extend_block(S, m, noise, VD, q, VA, npath, LD, chain, nc, m_of, Hbuf, nD, nxt, Ls, Lsi, B)
+                for jj in range(m):
+                    Xbuf[nxt, jj, 0] = X2[jj, 0]
+                    Xbuf[nxt, jj, 1] = X2[jj, 1]
+                m_of[nxt] = m
+                cnode[nxt] = nxt
+            else:
+                cnode[nxt] = cnode[state_cond]
+                m_of[nxt] = 0
+            state_cond = nxt
+            cur = nxt
+            b, mb = a, m
+    return outside
+
+
+@njit(cache=True)
+def search_core(
+    rng, pose0, iterations, rollout_depth, selection, final, exploration, horizon, tol, floor,
+    local, counts, ends, reach, lo, hi, box,
+    LD, Pd, blocks, pairs, noise, out_scale, inv2l2, sf2, condition_on_path,
+    table, tlo, tspacing, tn, D,
+):
+    """One decision; returns (action, front_size, nodes, max_depth, child means (K, D), visits
+    (K,), edge rewards (K, D), outside) where outside flags a point beyond the anchors' box
+    (the caller then searches again without compression). horizon ≤ 0: the sum backup."""
+    K = counts.shape[0]
+    M = local.shape[1]
+    N = iterations + 1
+    nD = Pd.shape[0]
+    q = LD.shape[0]
+    dmax = iterations + 1 + rollout_depth if horizon <= 0 else horizon
+    rmax = max(rollout_depth, horizon, 1)  # the longest rollout
+    NN = N + rmax + 1
+    amax = M * (dmax + rmax + 2)
+    parent = np.full(NN, -1, np.int64)
+    depth = np.zeros(NN, np.int64)
+    visits = np.zeros(NN, np.int64)
+    action = np.full(NN, -1, np.int64)
+    cnode = np.zeros(NN, np.int64)  # the node whose chain is this node's conditioning (0: none)
+    m_of = np.zeros(NN, np.int64)
+    returns = np.zeros((N, D))
+    edge = np.zeros((N, D))
+    kids = np.zeros((N, K), np.int64)
+    nkids = np.zeros(N, np.int64)
+    untried = np.zeros((N, K), np.int64)
+    nuntried = np.zeros(N, np.int64)
+    has_valid = np.zeros(N, np.bool_)
+    poses = np.zeros((NN, 3))
+    Hbuf = np.empty((NN, M, nD + amax))
+    Xbuf = np.empty((NN, M, 2))
+    lo_d = np.full((dmax + 2, D), np.inf)
+    hi_d = np.full((dmax + 2, D), -np.inf)
+    edges = np.zeros(dmax + 2, np.int64)
+    # work arrays
+    valid = np.zeros(K, np.bool_)
+    place_scratch = np.empty((M, 2))
+    X = np.empty((M, 2))
+    X2 = np.empty((M, 2))
+    Kd = np.empty((nD, M))
+    Pp = np.empty((amax, 2))
+    Kp = np.empty((amax, M))
+    VD = np.empty((q, M))
+    VA = np.empty((amax, M))
+    VDb = np.empty((q, M))
+    VAb = np.empty((amax, M))
+    Bb = np.empty((M, M))
+    S = np.empty((M, M))
+    B = np.empty((M, M))
+    Lw = np.zeros((M, M))
+    Xw = np.empty((M, M))
+    Ls = np.zeros((M, M))
+    Lsi = np.empty((M, M))
+    C = np.empty((M, M))
+    chain = np.empty(dmax + rmax + 4, np.int64)
+    r_vec = np.empty(D)
+    G = np.empty(D)
+    keep = np.empty(K, np.int64)
+    U = np.empty((K, D))
+    Us = np.empty((K, D))
+    u1 = np.empty(K)
+    lo_tmp = np.empty(D)
+    span_tmp = np.empty(D)
+    next_pose = np.empty(3)
+    outside = False
+
+    def_box = box[2] > 0.0
+
+    # root
+    poses[0, :] = pose0
+    _valid(local, counts, pose0, lo, hi, reach, valid, place_scratch)
+    acts = np.flatnonzero(valid)
+    has_valid[0] = acts.size > 0 and horizon != 0
+    if horizon != 0:
+        perm = acts.copy()
+        _shuffle(rng, perm)  # = rng.permutation(acts)
+        nuntried[0] = perm.size
+        untried[0, : perm.size] = perm
+    n_nodes = 1
+    done = 0
+    max_depth = 0
+
+    while done < iterations:
+        # 1. selection
+        node = 0
+        while nuntried[node] == 0 and has_valid[node]:
+            nk = nkids[node]
+            d = depth[node] + 1
+            _spans(lo_d, hi_d, edges, d, D, tol, floor, lo_tmp, span_tmp)
+            _scaled_means(kids[node], nk, returns, visits, D, lo_tmp, span_tmp, U)
+            ln_n = math.log(max(float(visits[node]), 1.0))
+            if selection == UCB1:
+                for t in range(nk):
+                    u1[t] = U[t, 0] + exploration * math.sqrt(2.0 * ln_n / visits[kids[node, t]])
+                nb = _top(u1, nk, tol, keep)
+            else:
+                num = 4.0 * ln_n + math.log(D)
+                for t in range(nk):
+                    b = math.sqrt(num / (2.0 * visits[kids[node, t]]))
+                    for i in range(D):
+                        U[t, i] += b
+                if tol > 0.0:
+                    _snap(U, nk, D, tol, Us)
+                    nb = _front2(Us, nk, keep)
+                else:
+                    nb = _front2(U, nk, keep)
+            pick = keep[rng.integers(0, nb)] if nb > 1 else keep[0]
+            node = kids[node, pick]
+        # 2. expansion
+        if nuntried[node] > 0:
+            nuntried[node] -= 1
+            a = untried[node, nuntried[node]]
+            m = counts[a]
+            _place(local[a], m, poses[node], X)
+            if def_box:
+                for j in range(m):
+                    if abs(X[j, 0] - box[0]) > box[2] or abs(X[j, 1] - box[1]) > box[2]:
+                        outside = True
+            nc = _chain(node, parent, cnode, chain)
+            npath = _project(chain, nc, m_of, Hbuf, Xbuf, LD, Pd, X, m, inv2l2, sf2, Kd, Pp, Kp, VD, VA)
+            _posterior_block(blocks, a, m, VD, q, VA, npath, S)
+            arv = _arv_of(S, m, noise, out_scale, Lw, Xw)
+            child = n_nodes
+            n_nodes += 1
+            parent[child] = node
+            depth[child] = depth[node] + 1
+            action[child] = a
+            if D == 2:
+                edge[child, 0] = _hotspot_mean(table, tlo, tspacing, tn, X, m)
+                edge[child, 1] = arv
+            else:
+                edge[child, 0] = arv
+            _end_pose(ends, a, poses[node], next_pose)
+            poses[child, :] = next_pose
+            # the child's conditioning: the parent's plus this edge's block (extend)
+            if condition_on_path:
+                _extend_block(S, m, noise, VD, q, VA, npath, LD, chain, nc, m_of, Hbuf, nD, child, Ls, Lsi, B)
+                for j in range(m):
+                    Xbuf[child, j, 0] = X[j, 0]
+                    Xbuf[child, j, 1] = X[j, 1]
+                m_of[child] = m
+                cnode[child] = child
+            else:
+                cnode[child] = 0
+            # sorted insert into the parent's children
+            nk = nkids[node]
+            pos = nk
+            while pos > 0 and action[kids[node, pos - 1]] > a:
+                kids[node, pos] = kids[node, pos - 1]
+                pos -= 1
+            kids[node, pos] = child
+            nkids[node] = nk + 1
+            leaf = horizon > 0 and depth[child] >= horizon
+            _valid(local, counts, next_pose, lo, hi, reach, valid, place_scratch)
+            acts = np.flatnonzero(valid)
+            has_valid[child] = acts.size > 0 and not leaf
+            if not leaf:
+                perm = acts.copy()
+                _shuffle(rng, perm)
+                nuntried[child] = perm.size
+                untried[child, : perm.size] = perm
+            node = child
+        if depth[node] > max_depth:
+            max_depth = depth[node]
+        # 3. simulation
+        rd = rollout_depth if horizon <= 0 else max(0, horizon - depth[node])
+        for i in range(D):
+            G[i] = 0.0
+        if rd > 0:
+            work = (valid, place_scratch, X2, chain, Kd, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose)
+            if _rollout(rng, node, rd, D, G, N, poses, parent, cnode, m_of, local, counts, lo, hi, reach, def_box, box,
+                        Hbuf, Xbuf, LD, Pd, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale,
+                        table, tlo, tspacing, tn, ends, work):
+                outside = True
+        # 4. backpropagation
+        nedges = rd
+        u = node
+        while u > 0:
+            for i in range(D):
+                G[i] += edge[u, i]
+            nedges += 1
+            d = depth[u]
+            for i in range(D):
+                g = G[i]
+                returns[u, i] += g
+                if g < lo_d[d, i]:
+                    lo_d[d, i] = g
+                if g > hi_d[d, i]:
+                    hi_d[d, i] = g
+            if nedges > edges[d]:
+                edges[d] = nedges
+            visits[u] += 1
+            u = parent[u]
+        visits[0] += 1
+        done += 1
+
+    # final action
+    nk = nkids[0]
+    child_means = np.full((K, D), NAN)
+    child_visits = np.zeros(K, np.int64)
+    child_rewards = np.full((K, D), NAN)
+    for t in range(nk):
+        c = kids[0, t]
+        child_visits[action[c]] = visits[c]
+        for i in range(D):
+            child_means[action[c], i] = returns[c, i] / visits[c]
+            child_rewards[action[c], i] = edge[c, i]
+    if nk == 0:
+        return -1, 0, n_nodes, max_depth, child_means, child_visits, child_rewards, outside
+    any_floor = False
+    for i in range(D):
+        if floor[i] != 0.0:
+            any_floor = True
+    _spans(lo_d, hi_d, edges, 1, D, tol, floor, lo_tmp, span_tmp)
+    _scaled_means(kids[0], nk, returns, visits, D, lo_tmp, span_tmp, U)
+    raw = np.empty((nk, D))
+    for t in range(nk):
+        c = kids[0, t]
+        for i in range(D):
+            raw[t, i] = returns[c, i] / visits[c]
+    front = np.empty(K, np.int64)
+    if tol > 0.0 or any_floor:
+        if D == 2:
+            _snap(U, nk, D, tol, Us)
+            nf = _front2(Us, nk, front)
+        else:
+            _snap(U, nk, D, tol, Us)
+            for t in range(nk):
+                u1[t] = Us[t, 0]
+            nf = _top(u1, nk, 0.0, front)
+    else:
+        if D == 2:
+            nf = _front2(raw, nk, front)
+        else:
+            for t in range(nk):
+                u1[t] = raw[t, 0]
+            nf = _top(u1, nk, 0.0, front)
+    if final == FINAL_FRONT:
+        nb = nf
+        for t in range(nf):
+            keep[t] = front[t]
+    elif final == FINAL_MOST_VISITED:
+        mv = 0
+        for t in range(nk):
+            mv = max(mv, visits[kids[0, t]])
+        nb = 0
+        for t in range(nk):
+            if visits[kids[0, t]] == mv:
+                keep[nb] = t
+                nb += 1
+    else:
+        if D == 1 and tol == 0.0 and not any_floor:
+            for t in range(nk):
+                u1[t] = raw[t, 0]
+            nb = _top(u1, nk, 0.0, keep)
+        else:
+            for t in range(nk):
+                s = 0.0
+                for i in range(D):
+                    s += U[t, i]
+                u1[t] = s
+            nb = _top(u1, nk, tol, keep)
+    pick = keep[rng.integers(0, nb)]
+    return action[kids[0, pick]], nf, n_nodes, max_depth, child_means, child_visits, child_rewards, outside
+
+
+@njit(cache=True)
+def _extend_block(S, m, noise, VD, q, VA, npath, LD, chain, nc, m_of, Hbuf, nD, slot, Ls, Lsi, B):
+    """Hbuf[slot, :m] = the rows this edge adds to L_P^{-1} (PathInformation.extend):
+    [−L_s^{-1} V^T L_P^{-1}, L_s^{-1}] with L_s = chol(S + σ²I)."""
+    for i in range(m):
+        for j in range(m):
+            B[i, j] = S[i, j]
+        B[i, i] += noise
+    _cholesky(B, m, Ls)
+    _tri_inv(Ls, m, Lsi)
+    width = nD + npath
+    VtL = np.zeros((m, width))
+    # data columns: VD^T LD
+    VtL[:, :nD] = np.ascontiguousarray(VD[:, :m].T) @ LD
+    # VA^T H, block by block of the chain
+    row = 0
+    for b in range(nc):
+        u = chain[b]
+        mu = m_of[u]
+        cols = nD + row + mu
+        Hb = Hbuf[u]
+        for i in range(m):
+            for c in range(cols):
+                s = 0.0
+                for r in range(mu):
+                    s += VA[row + r, i] * Hb[r, c]
+                VtL[i, c] += s
+        row += mu
+    out = Hbuf[slot]
+    for i in range(m):
+        for c in range(width):
+            s = 0.0
+            for k in range(m):
+                s -= Lsi[i, k] * VtL[k, c]
+            out[i, c] = s
+        for c in range(m):
+            out[i, width + c] = Lsi[i, c]
+
+
+# ---------------------------------------------------------------------------------------------
+# From Python
+# ---------------------------------------------------------------------------------------------
+
+
+def supports(problem, params) -> bool:
+    """Whether the compiled core runs this search: a PathProblem with its own selection rule
+    (UCB1 on [ARV], Pareto-UCB on [hotspot, ARV]) and no time budget (the core has no clock)."""
+    from stmcts.planners.problem import PathProblem
+    from stmcts.planners.search import Selection
+
+    if type(problem) is not PathProblem or params.time_budget_ms is not None:
+        return False
+    D = problem.n_objectives
+    return (params.selection is Selection.ucb1 and D == 1) or (params.selection is Selection.pareto_ucb and D == 2)
+
+
+def search(problem, pose, params, rng):
+    """:func:`stmcts.planners.search.search` for a PathProblem (see :func:`supports`), compiled.
+    Raises OutsideAnchors as the reference does when the tree leaves the compressed data's box."""
+    from stmcts.planners.search import Backup, FinalRule, SearchResult, Selection
+    from stmcts.rewards import OutsideAnchors
+
+    lib, info = problem.library, problem.info
+    root = info.root
+    D = problem.n_objectives
+    floor = np.zeros(D)
+    for i, f in enumerate(params.span_floor[:D]):
+        floor[i] = f
+    if problem._hotspot is not None:
+        h = problem._hotspot
+        table, tlo, tsp, tn = h.table, float(h.lo), float(h.spacing), int(h.n)
+    else:
+        table, tlo, tsp, tn = np.zeros((1, 4)), 0.0, 1.0, 2
+    box = np.array(info.box if info.box is not None else (0.0, 0.0, 0.0), dtype=float)
+    horizon = params.horizon_edges() if params.backup is Backup.horizon else -1  # -1: the sum backup
+    final = {FinalRule.pareto_front: FINAL_FRONT, FinalRule.most_visited: FINAL_MOST_VISITED,
+             FinalRule.best_mean: FINAL_BEST_MEAN}[params.final]
+    out = search_core(
+        rng, np.asarray(pose, dtype=float), int(params.iterations), int(params.rollout_depth),
+        UCB1 if params.selection is Selection.ucb1 else PARETO_UCB, final, float(params.exploration), int(horizon),
+        float(params.tie_tolerance), floor,
+        np.ascontiguousarray(lib.points), np.asarray(lib.counts, dtype=np.int64), np.ascontiguousarray(lib.ends),
+        float(lib.reach), float(problem.lo), float(problem.hi), box,
+        np.ascontiguousarray(root.LD), np.ascontiguousarray(root.P), info.blocks, info.pairs, float(info.noise_var),
+        float(info.out_scale), 0.5 / (info.lengthscale * info.lengthscale), float(info.signal_var),
+        bool(problem.condition_on_path), table, tlo, tsp, tn, D,
+    )
+    action, front_size, nodes, max_depth, means, visits, rewards, outside = out
+    if outside:
+        raise OutsideAnchors("the tree left the anchors' box")
+    return SearchResult(int(action), int(front_size), int(params.iterations), int(nodes), int(max_depth), means, visits, rewards)

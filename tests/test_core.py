@@ -1,0 +1,77 @@
+"""The compiled search against the reference: the same decisions, visit counts and front, for
+every rule it implements, near the field's edge, with compressed data; whole missions agree."""
+
+import dataclasses
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from stmcts.config import Config, MissionConfig
+from stmcts.io import tables
+from stmcts.mission import run_mission
+from stmcts.planners import Backup, FinalRule, View, search
+from stmcts.planners.core import search as compiled, supports
+from test_search_soundness import _decision_state, make_planner
+
+CASES = [
+    dict(),
+    dict(backup=Backup.horizon),
+    dict(backup=Backup.horizon, horizon=5),
+    dict(rollout_depth=3),
+    dict(rollout_depth=0),
+    dict(arv_condition_on_path=False),
+    dict(final=FinalRule.most_visited),
+    dict(final=FinalRule.best_mean),
+    dict(tie_tolerance=0.0),
+    dict(iterations=37),
+]
+
+
+@pytest.mark.parametrize("kind", ["uct", "pareto", "mpts"])
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_compiled_search_makes_the_reference_decisions(kind, case):
+    for seed, where in ((0, "hotspot"), (1, "empty"), (2, "edge")):
+        cfg, lib, gp, pose, fc = _decision_state(kind, seed, empty=where == "empty")
+        if where == "edge":
+            pose = np.array([73.0, -73.5, -0.8])  # facing out of a corner: few valid primitives
+        changes = dict(CASES[case])
+        if kind == "pareto":
+            changes.setdefault("scale_floor", 2.0)
+        planner = make_planner(cfg, lib, fc, **changes)
+        problem = planner.problem(View(gp, pose, 0, 2))
+        params = planner.search_params()
+        assert supports(problem, params)
+        a = search(problem, problem.root(pose), params, np.random.default_rng(seed))
+        b = compiled(problem, pose, params, np.random.default_rng(seed))
+        assert (a.action, a.front_size, a.nodes, a.max_depth) == (b.action, b.front_size, b.nodes, b.max_depth), (kind, case, where)
+        np.testing.assert_array_equal(a.child_visits, b.child_visits)
+        np.testing.assert_allclose(a.child_means, b.child_means, rtol=1e-10, atol=1e-300)
+        np.testing.assert_allclose(a.child_rewards, b.child_rewards, rtol=1e-10, atol=1e-300)
+
+
+def test_the_rng_is_left_where_the_reference_leaves_it():
+    cfg, lib, gp, pose, fc = _decision_state("mpts", 0)
+    planner = make_planner(cfg, lib, fc)
+    problem = planner.problem(View(gp, pose, 0, 1))
+    r1, r2 = np.random.default_rng(3), np.random.default_rng(3)
+    search(problem, problem.root(pose), planner.search_params(), r1)
+    compiled(problem, pose, planner.search_params(), r2)
+    assert r1.integers(1 << 62) == r2.integers(1 << 62)
+
+
+@pytest.mark.parametrize("model", ["window", "transport"])
+def test_whole_missions_agree(model):
+    from stmcts.models.transport import TransportModel
+    from stmcts.planners.mpts import MPTS
+
+    out = {}
+    for core in ("python", "compiled"):
+        cfg = Config(seed=4, mission=MissionConfig(steps=6), planner=MPTS(core=core, iterations=60))
+        if model == "transport":
+            cfg = dataclasses.replace(cfg, model=TransportModel(memory=30), mission=MissionConfig(steps=12))
+        out[core] = tables(run_mission(cfg))
+    a, b = out["python"], out["compiled"]
+    pd.testing.assert_series_equal(a["trajectory"]["primitive"], b["trajectory"]["primitive"])
+    pd.testing.assert_frame_equal(a["metrics"].drop(columns=["plan_seconds"]), b["metrics"].drop(columns=["plan_seconds"]))
+    pd.testing.assert_frame_equal(a["trajectory"], b["trajectory"], rtol=1e-10)
