@@ -848,3 +848,37 @@ def search(problem, pose, params, rng):
     if outside:
         raise OutsideAnchors("the tree left the anchors' box")
     return SearchResult(int(action), int(front_size), int(params.iterations), int(nodes), int(max_depth), means, visits, rewards)
+
+
+def warm_up() -> float:
+    """Compile (or load from Numba's cache) every specialisation the planners use: UCT's
+    [ARV] and the Pareto planners' [hotspot, ARV] searches, uncompressed and compressed. Returns
+    the seconds it took. ``python -m stmcts.planners.core`` runs it (``make`` does, after an
+    install, so that the first mission does not pay for the compile)."""
+    import time
+
+    from stmcts.config import Config
+    from stmcts.gp import GaussianProcess
+    from stmcts.mission import make_library
+    from stmcts.planners.problem import PathProblem
+    from stmcts.planners.search import SearchParams, Selection
+    from stmcts.rewards import PathInformation
+    from stmcts.world.grid import Grid
+
+    start = time.perf_counter()
+    lib = make_library(Config())
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-10, 10, (300, 2))
+    grid = Grid(-20, 20, 1.0)
+    field = np.zeros(grid.shape)
+    for n in (20, 300):
+        gp = GaussianProcess().fit(X[:n], rng.standard_normal(n))
+        info = PathInformation(gp, lib, centre=np.zeros(2), compress_above=256)
+        for f, sel in ((None, Selection.ucb1), (field, Selection.pareto_ucb)):
+            problem = PathProblem(lib, (-20.0, 20.0), info, f, grid)
+            search(problem, np.zeros(3), SearchParams(iterations=3, selection=sel), rng)
+    return time.perf_counter() - start
+
+
+if __name__ == "__main__":
+    print(f"stmcts: compiled search ready in {warm_up():.1f} s")
