@@ -26,12 +26,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any, Optional
 
 from stmcts.components import ConfigError, build, check, finite, nonnegative, positive
 from stmcts.world.forecast import ForecastError
 
 __all__ = ["Config", "ConfigError", "to_config", "validate"]
+
+class ForecastKind(StrEnum):
+    truth = "truth"  # the true current plus a synthetic error
+    file = "file"  # another current (a forecast file) plus a synthetic error
+
 
 MAX_GRID_CELLS = 4_000_000  # cells of the evaluation grid (2,001²): each field on it is 32 MB
 
@@ -66,12 +72,18 @@ class ForecastConfig:
     error: ForecastError = ForecastError.field
     error_lengthscale: float = 30.0  # [m], field only
     error_persistence: float = 0.0  # AR(1) ρ between steps, marginal std kept; 0: independent steps
+    # truth: the true current plus the error above; file: the current of `file` (a current node,
+    # e.g. a NetCDF forecast: stmcts.world.netcdf.FileCurrent) plus the error above
+    kind: ForecastKind = ForecastKind.truth
+    file: Any = None
 
     def __post_init__(self) -> None:
         nonnegative("forecast.noise_std", self.noise_std)
         positive("forecast.error_lengthscale", self.error_lengthscale)
         p = self.error_persistence
         check(finite(p) and 0 <= p < 1, "forecast.error_persistence", p, "a number in [0, 1)")
+        if self.kind is ForecastKind.file:
+            check(self.file is not None, "forecast.file", None, "a current node (_target_ and its keys) with forecast.kind=file")
 
 
 @dataclass
@@ -198,6 +210,15 @@ def build_current(cfg: Config):
     return build(cfg.env.current, "env.current", Current, "stmcts.world.currents.RotatingUniformCurrent")
 
 
+def build_forecast_base(cfg: Config, truth):
+    """The current the forecast starts from: the truth, or forecast.file's current."""
+    if cfg.forecast.kind is ForecastKind.truth:
+        return truth
+    from stmcts.world.currents import Current
+
+    return build(cfg.forecast.file, "forecast.file", Current, "stmcts.world.netcdf.FileCurrent")
+
+
 def build_field(cfg: Config):
     from stmcts.world.fields import Field
 
@@ -213,7 +234,8 @@ def build_field(cfg: Config):
 def validate(cfg: Config) -> None:
     """Build every pluggable part once (construction only: cheap, nothing written), so that a
     bad key or value fails here with one line, before anything runs; then the combinations."""
-    build_current(cfg)
+    truth = build_current(cfg)
+    build_forecast_base(cfg, truth)
     build_field(cfg)
     planner = build_planner(cfg)
     model = build_model(cfg)

@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from stmcts.config import Config, GPConfig, build_current, build_field, build_model, build_planner
+from stmcts.config import Config, GPConfig, build_current, build_field, build_forecast_base, build_model, build_planner
 from stmcts.gp import Bounds, GaussianProcess
 from stmcts.models.protocol import ModelContext
 from stmcts.planners.protocol import PlannerContext, View
@@ -119,7 +119,7 @@ def run_mission(
     planner_rng = np.random.Generator(np.random.PCG64(ss[STREAM_PLANNER]))
     current = build_current(cfg)
     truth_field = build_field(cfg)
-    forecast = make_forecast(cfg, current, grid, ss[STREAM_FORECAST])
+    forecast = make_forecast(cfg, build_forecast_base(cfg, current), grid, ss[STREAM_FORECAST])
     sensor = Sensor(cfg.sensor.noise_std, ss[STREAM_SENSOR])
     library = make_library(cfg)
     planner = build_planner(cfg)

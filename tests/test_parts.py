@@ -36,7 +36,7 @@ def compose(overrides):
 
 
 def test_the_groups_hold_what_the_issue_names():
-    assert SCENARIOS == ["diffusing", "double_gyre", "paper", "two_hotspots", "vortex"]
+    assert SCENARIOS == ["diffusing", "double_gyre", "netcdf_example", "paper", "two_hotspots", "vortex"]
     assert PLANNERS == ["greedy", "lawnmower", "mpts", "oracle", "pareto", "uct"]
 
 
