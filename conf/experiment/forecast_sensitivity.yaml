@@ -19,6 +19,6 @@ hydra:
       seed: range(0,20)
   sweep:
     dir: outputs/forecast_sensitivity/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${planner.kind}_${forecast.error}_std${forecast.noise_std}_seed${seed}
+    subdir: ${hydra.job.num}_${hydra:runtime.choices.planner}_${forecast.error}_std${forecast.noise_std}_seed${seed}
   launcher:
     n_jobs: -1
