@@ -40,6 +40,8 @@ class ForecastKind(StrEnum):
 
 
 MAX_GRID_CELLS = 4_000_000  # cells of the evaluation grid (2,001²): each field on it is 32 MB
+MAX_SAMPLES_PER_PRIMITIVE = 200
+MAX_BLOCK_BYTES = 512 * 2**20  # the planner's table of kernel blocks between primitives
 
 
 @dataclass
@@ -110,6 +112,14 @@ class PrimitivesConfig:
         positive("primitives.radius", self.radius)
         positive("primitives.turning_radius", self.turning_radius)
         positive("primitives.sample_spacing", self.sample_spacing)
+        check(self.radius <= 1e4 and self.turning_radius <= 1e4, "primitives.radius", self.radius, "at most 1e4 m (and turning_radius too)")
+        # A Dubins path to a point r away, turning radius ρ, is at most about r + 2πρ long: its
+        # samples, and the planner's (K, M, K, M) table of kernel blocks between primitives.
+        m = (self.radius + 2 * math.pi * self.turning_radius) / self.sample_spacing + 2
+        size = 8 * (self.count * m) ** 2
+        check(m <= MAX_SAMPLES_PER_PRIMITIVE and size <= MAX_BLOCK_BYTES, "primitives.sample_spacing", self.sample_spacing,
+              f"a spacing that keeps a primitive at most {MAX_SAMPLES_PER_PRIMITIVE} samples (about {m:.0f} here, "
+              f"radius {self.radius:g} m, turning_radius {self.turning_radius:g} m)")
 
 
 @dataclass
@@ -118,6 +128,7 @@ class SensorConfig:
 
     def __post_init__(self) -> None:
         nonnegative("sensor.noise_std", self.noise_std)
+        check(self.noise_std <= 1e3, "sensor.noise_std", self.noise_std, "at most 1e3 (the field's own units)")
 
 
 @dataclass
@@ -146,8 +157,9 @@ class GPConfig:
     noise_var_bounds: list[float] = field(default_factory=lambda: [1e-6, 10.0])
 
     def __post_init__(self) -> None:
-        for key in ("lengthscale", "signal_var", "noise_var"):
-            positive(f"gp.{key}", getattr(self, key))
+        for key, (lo, hi) in (("lengthscale", (1e-3, 1e6)), ("signal_var", (1e-12, 1e12)), ("noise_var", (1e-12, 1e6))):
+            v = getattr(self, key)
+            check(finite(v) and lo <= v <= hi, f"gp.{key}", v, f"a number in [{lo:g}, {hi:g}]")
             lo_hi = getattr(self, f"{key}_bounds")
             check(
                 len(lo_hi) == 2 and all(finite(v) for v in lo_hi) and 0 < lo_hi[0] <= lo_hi[1],
@@ -157,11 +169,22 @@ class GPConfig:
 
 @dataclass
 class OutputConfig:
-    snapshot_steps: list[int] = field(default_factory=lambda: [15, 30, 45, 59])
+    # Steps whose truth and estimate are saved on the grid (the paper's Fig. 3); null: the
+    # mission's quarters and its last step (15, 30, 45, 59 for 60 steps).
+    snapshot_steps: Optional[list[int]] = None
     progress: Optional[bool] = None  # null: a progress bar only in an interactive terminal
     # A job whose folder already holds a completed run with the same overrides is skipped, so
     # rerunning a sweep into the same hydra.sweep.dir finishes only what is missing.
     resume: bool = True
+    # A folder that holds another run (another seed or settings) is refused; true clears it first.
+    overwrite: bool = False
+
+    def steps(self, mission_steps: int) -> list[int]:
+        """The snapshot steps of a mission of `mission_steps` steps."""
+        if self.snapshot_steps is not None:
+            return list(self.snapshot_steps)
+        T = mission_steps
+        return sorted({T // 4, T // 2, (3 * T) // 4, T - 1})
 
 
 @dataclass
@@ -184,7 +207,10 @@ class Config:
         x, y = self.robot.start
         check(lo <= x <= hi and lo <= y <= hi, "robot.start", self.robot.start, f"a point inside env.bounds=[{lo}, {hi}]²")
         # Snapshot steps past the end of a shorter mission are simply not reached.
-        check(all(s >= 0 for s in self.output.snapshot_steps), "output.snapshot_steps", self.output.snapshot_steps, "integers >= 0")
+        snaps = self.output.snapshot_steps
+        check(snaps is None or all(s >= 0 for s in snaps), "output.snapshot_steps", snaps, "null or integers >= 0")
+        check(self.mission.steps <= 100_000, "mission.steps", self.mission.steps, "at most 100,000")
+        check(self.mission.actions_per_step <= 1_000, "mission.actions_per_step", self.mission.actions_per_step, "at most 1,000")
 
 
 # ----------------------------------------------------------------------------------------------

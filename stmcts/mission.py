@@ -132,7 +132,7 @@ def run_mission(
     pose = np.array([*cfg.robot.start, cfg.robot.heading], dtype=float)
     state = truth_field.initial()
     log = MissionLog(grid=grid)
-    snapshot_steps = set(cfg.output.snapshot_steps)
+    snapshot_steps = set(cfg.output.steps(cfg.mission.steps))
     label = name or planner_name(planner)
 
     bar = None
@@ -191,6 +191,11 @@ def run_mission(
                 optimizer_ok=gp.optimizer_ok_, plan_seconds=plan_seconds, iterations=iterations, **every,
             )
         )
+        for key in ("rmse", "nlpd", "distance", "log_marginal_likelihood"):
+            v = log.metrics[-1][key]
+            if not np.isfinite(v):
+                raise MissionError(f"the {key} of step {t} is {v}: the numbers have left floating point's range "
+                                   "(check the field's and the sensor's scales)")
         if t in snapshot_steps:
             log.snapshots[t] = dict(truth=truth.reshape(grid.shape), estimate=estimate.reshape(grid.shape))
         if on_step is not None:

@@ -31,16 +31,21 @@ class _Interrupted(Exception):
 
 class _Signals:
     """SIGINT/SIGTERM handlers that hold a signal back while the tables are being written, so
-    the files on disk and the manifest's steps_completed always describe the same steps."""
+    the files on disk and the manifest's steps_completed always describe the same steps; after
+    the first signal every later one is ignored, so the run can be finalised in peace."""
 
     def __init__(self) -> None:
         self.pending: int | None = None
         self.critical = False
+        self.fired = False
 
     def handler(self, signum, frame) -> None:
+        if self.fired:
+            return  # a burst of signals: the first one decides
         if self.critical:
             self.pending = signum
         else:
+            self.fired = True
             raise _Interrupted(signum)
 
     def __enter__(self) -> "_Signals":
@@ -49,8 +54,9 @@ class _Signals:
 
     def __exit__(self, *exc) -> None:
         self.critical = False
-        if self.pending is not None and exc[0] is None:
+        if self.pending is not None and exc[0] is None and not self.fired:
             signum, self.pending = self.pending, None
+            self.fired = True
             raise _Interrupted(signum)
 
 
@@ -67,7 +73,12 @@ def run_to_folder(
     cfg: Config, folder: Path, progress: bool = False, overrides: list[str] | None = None, name: str | None = None,
 ) -> dict:
     """Run one mission writing its tables and manifest into `folder`; return the manifest.
-    `name` labels the planner (default: its class's ``name``)."""
+    `name` labels the planner (default: its class's ``name``).
+
+    After every step the tables, then the manifest (with steps_completed), are rewritten
+    atomically inside a section that holds SIGINT/SIGTERM back, so they always agree. A signal
+    ends the run as ``interrupted`` (exit 128 + signal), or as ``completed`` if every step was
+    already written."""
     from stmcts import io
     from stmcts.config import build_planner
     from stmcts.mission import planner_name, run_mission
@@ -79,6 +90,7 @@ def run_to_folder(
     manifest = io.new_manifest(cfg.seed, name, overrides or [], baseline=bool(getattr(planner, "baseline", False)))
     io.write_json(manifest, folder / io.MANIFEST)
     start = time.perf_counter()
+    state: dict = {"steps": 0, "log": None}
 
     def finish(status: str, steps: int) -> None:
         manifest.update(
@@ -87,7 +99,12 @@ def run_to_folder(
         )
         io.write_json(manifest, folder / io.MANIFEST)
 
-    state = {"steps": 0}
+    def complete(mlog) -> None:
+        if not (folder / "snapshots.parquet").exists():  # no snapshot step was reached
+            io.write_tables(mlog, folder, names=("snapshots",))
+        manifest["summary"] = summary(cfg, name, mlog.metrics, time.perf_counter() - start, folder)
+        finish(io.Status.completed, state["steps"])
+
     signals = _Signals()
 
     def on_step(mlog) -> None:
@@ -96,7 +113,9 @@ def run_to_folder(
             if mlog.metrics[-1]["step"] in mlog.snapshots:
                 io.write_tables(mlog, folder, names=("snapshots",))
             state["steps"] = len(mlog.metrics)
+            state["log"] = mlog
             manifest["steps_completed"] = state["steps"]
+            io.write_json(manifest, folder / io.MANIFEST)
 
     previous = {}
     if _main_thread():
@@ -105,19 +124,24 @@ def run_to_folder(
     try:
         mlog = run_mission(cfg, on_step=on_step, progress=progress, name=name)
         with signals:
-            if not (folder / "snapshots.parquet").exists():  # no snapshot step was reached
-                io.write_tables(mlog, folder, names=("snapshots",))
-            wall = time.perf_counter() - start
-            manifest["summary"] = summary(cfg, name, mlog.metrics, wall, folder)
-            finish(io.Status.completed, state["steps"])
+            complete(mlog)
     except (_Interrupted, KeyboardInterrupt) as e:
+        signals.fired = True
         signum = e.signum if isinstance(e, _Interrupted) else signal.SIGINT
+        if state["steps"] == cfg.mission.steps and state["log"] is not None:  # every step written: it is complete
+            complete(state["log"])
+            log.warning("%s after the last step; %s holds the completed run", signal.Signals(signum).name, folder)
+            return manifest
         finish(io.Status.interrupted, state["steps"])
         log.warning("%s after %d completed steps; %s keeps them", signal.Signals(signum).name, state["steps"], folder)
         raise SystemExit(128 + signum)
     except Exception as e:
+        signals.fired = True
         manifest["error"] = f"{type(e).__name__}: {e}"
-        finish(io.Status.failed, state["steps"])
+        try:
+            finish(io.Status.failed, state["steps"])
+        except OSError:  # a full disk: the manifest keeps its last good state
+            pass
         raise
     finally:
         for sig, handler in previous.items():
@@ -131,7 +155,9 @@ def _completed(folder: Path, overrides: list[str]) -> float | None:
 
     try:
         manifest = json.loads((folder / "manifest.json").read_text())
-        if manifest.get("status") != "completed" or manifest.get("overrides") != overrides:
+        from stmcts.preflight import same_job
+
+        if manifest.get("status") != "completed" or not same_job(manifest, overrides):
             return None
         import pandas as pd
 
@@ -168,8 +194,6 @@ def run_job(dcfg) -> float:
     if done is not None:
         log.info("%s already holds this completed run; skipped (output.resume=false reruns it)", folder)
         return done
-    from stmcts.mission import MissionError
-
     try:
         if progress:
             from tqdm.contrib.logging import logging_redirect_tqdm
@@ -178,12 +202,31 @@ def run_job(dcfg) -> float:
                 manifest = run_to_folder(cfg, folder, progress=True, overrides=overrides, name=name)
         else:
             manifest = run_to_folder(cfg, folder, overrides=overrides, name=name)
-    except MissionError as e:
-        if multirun:  # Hydra records the failed job and carries on with the others
-            raise
-        print(f"stmcts: error: {e} (run folder {folder} marked failed)", file=sys.stderr)
+    except Exception as e:  # noqa: BLE001 - one line for the user; the traceback goes to the log
+        from stmcts.mission import MissionError
+
+        _log_traceback(folder)
+        job = f"job {hc.job.num} ({' '.join(overrides)}): " if multirun else ""
+        if isinstance(e, OSError):
+            cause = f"cannot write {getattr(e, 'filename', None) or folder}: {e.strerror or e}"
+        else:
+            cause = str(e) if isinstance(e, MissionError) else f"{type(e).__name__}: {e}"
+        print(f"stmcts: error: {job}{cause} (run folder {folder} marked failed)", file=sys.stderr)
+        if multirun:  # the sweep goes on; the command exits 1 at the end (stmcts.cli.run)
+            return float("nan")
         raise SystemExit(1)
     log.info(manifest["summary"])
     import pandas as pd
 
     return float(pd.read_parquet(folder / "metrics.parquet")["rmse"].mean())
+
+
+def _log_traceback(folder: Path) -> None:
+    """The current exception's traceback, appended to the run's log only."""
+    import traceback
+
+    try:
+        with open(folder / "stmcts.log", "a") as f:
+            f.write(traceback.format_exc())
+    except OSError:
+        pass

@@ -53,8 +53,8 @@ def test_run_writes_the_run_folder(cli, tmp_path):
         ("model=spacetime model.min_correlation=1", "model.min_correlation=1.0 is not allowed"),
         ("model=nope", "model=nope is not an option; allowed: spacetime, transport, window"),
         ("planner._target_=nope.Planner", "planner._target_: cannot import module 'nope'"),
-        ("env/current=nope", "env/current=nope is not an option; allowed: double_gyre, rotating, vortex"),
-        ("scenario=nope", "scenario=nope is not an option; allowed: diffusing, double_gyre, paper, two_hotspots, vortex"),
+        ("env/current=nope", "env/current=nope is not an option; allowed: double_gyre, file, rotating, vortex"),
+        ("scenario=nope", "scenario=nope is not an option; allowed: diffusing, double_gyre, netcdf_example, paper, two_hotspots, vortex"),
         ("env.current.speed=-1", "env.current.speed=-1.0 is not allowed"),
         ("env.field.diffusion=-1", "env.field.diffusion=-1.0 is not allowed"),
         ("hydra/launcher=nope", "hydra/launcher=nope is not an option; allowed: basic, joblib"),
@@ -74,7 +74,7 @@ def test_bad_input_one_line_exit_2_nothing_written(cli, tmp_path, override, need
     [
         (["planner=uct,mpts", "planner.iterations=5,0"], "planner.iterations=0 is not allowed"),
         (["seed=range(0,50)", "forecast.noise_std=0.1,-1"], "forecast.noise_std=-1.0 is not allowed"),
-        (["seed=0,1,abc"], "seed=abc: Value 'abc'"),
+        (["seed=0,1,abc"], "seed=abc is not allowed: an integer in [0, 2^63)"),
         (["planner=uct,mptss"], "planner=mptss is not an option"),
     ],
 )

@@ -75,7 +75,8 @@ def _parse_hotspot(i: int, h: Any) -> tuple[np.ndarray, np.ndarray, float]:
     if (h.get("variance") is None) == (h.get("cov") is None):
         raise ConfigError(key, message="give either variance (isotropic) or cov (a 2x2 matrix)")
     if h.get("variance") is not None:
-        positive(f"{key}.variance", h["variance"])
+        v = h["variance"]
+        check(finite(v) and 1e-6 <= v <= 1e12, f"{key}.variance", v, "a number in [1e-6, 1e12] m²")
         cov = float(h["variance"]) * np.eye(2)
     else:
         c = h["cov"]
@@ -83,10 +84,10 @@ def _parse_hotspot(i: int, h: Any) -> tuple[np.ndarray, np.ndarray, float]:
             isinstance(r, (list, tuple)) and len(r) == 2 and all(finite(v) for v in r) for r in c)
         check(ok, f"{key}.cov", c, "a 2x2 matrix [[a, b], [b, c]]")
         cov = np.array(c, dtype=float)
-        check(cov[0, 1] == cov[1, 0] and cov[0, 0] > 0 and np.linalg.det(cov) > 0, f"{key}.cov", c,
-              "a symmetric positive definite 2x2 matrix")
+        check(cov[0, 1] == cov[1, 0] and cov[0, 0] > 0 and np.linalg.det(cov) > 1e-12 and np.abs(cov).max() <= 1e12,
+              f"{key}.cov", c, "a symmetric positive definite 2x2 matrix, entries at most 1e12 m²")
     amp = h.get("amplitude", 1.0)
-    positive(f"{key}.amplitude", amp)
+    check(finite(amp) and 0 < amp <= 1e12, f"{key}.amplitude", amp, "a number in (0, 1e12]")
     return np.array(mean, dtype=float), cov, float(amp)
 
 
@@ -109,6 +110,7 @@ class GaussianHotspots:
               "a list of at least one hotspot")
         parsed = [_parse_hotspot(i, h) for i, h in enumerate(self.hotspots)]
         nonnegative("diffusion", self.diffusion)
+        check(self.diffusion <= 1e9, "diffusion", self.diffusion, "at most 1e9 m² per step")
         object.__setattr__(self, "_means", np.array([p[0] for p in parsed]))
         object.__setattr__(self, "_covs", np.array([p[1] for p in parsed]))
         object.__setattr__(self, "_amps", np.array([p[2] for p in parsed]))
