@@ -145,11 +145,47 @@ def _one_blas_thread() -> None:
         os.environ.setdefault(var, "1")
 
 
+class _StdoutGone(BaseException):
+    """Standard output cannot be written (a full disk, a closed pipe): not an Exception, so
+    that Hydra's own handler lets it through to main()."""
+
+
+class _GuardedStdout:
+    """sys.stdout whose write errors end the command with one line instead of a traceback."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            raise
+        except OSError as e:
+            raise _StdoutGone(e) from None
+
+    def flush(self):
+        try:
+            return self._stream.flush()
+        except BrokenPipeError:
+            raise
+        except OSError as e:
+            raise _StdoutGone(e) from None
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def main(argv: list[str] | None = None) -> None:
     import os
 
+    if not isinstance(sys.stdout, _GuardedStdout) and sys.stdout is not None:
+        sys.stdout = _GuardedStdout(sys.stdout)
     try:
         _main(argv)
+        sys.stdout.flush()
+    except _StdoutGone as e:
+        _quiet_exit(f"cannot write to standard output: {e.args[0].strerror or e.args[0]}", 1)
     except BrokenPipeError:  # `stmcts run --help | head`: stop quietly, as other tools do
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         raise SystemExit(141)

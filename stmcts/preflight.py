@@ -326,6 +326,15 @@ def plan(cl: CommandLine) -> Plan:
     try:
         with initialize_config_module("stmcts.conf", version_base="1.3"):
             # 1. the sweep: the config's own sweeper params (a preset), then the command line
+            n_given = 1
+            for o in parsed:
+                if o.is_sweep_override():
+                    n = _sweep_length(o)
+                    if n == 0:
+                        raise PreflightError(f"{o.input_line} sweeps no values")
+                    n_given *= n
+                    if n_given > MAX_JOBS:
+                        raise PreflightError(f"the sweep has {n_given:,} jobs or more; at most {MAX_JOBS:,} at once (split it)")
             first = [o.input_line if not o.is_sweep_override() else f"{o.get_key_element()}={_first(o)}" for o in parsed]
             base = _compose(compose, cl.config_name, first, parsed)
             multirun = cl.multirun or str(OmegaConf.select(base, "hydra.mode")).endswith("MULTIRUN")
@@ -424,8 +433,13 @@ def plan(cl: CommandLine) -> Plan:
                 job = Job(num, [f"{k}={values[k]}" for k in task_keys], folder)
                 if folder in seen:
                     other = seen[folder]
+                    swept = {f"{k}=" for k, _, n in lists if n > 1}
+
+                    def show(j: Job) -> str:
+                        return " ".join(o for o in j.overrides if o.split("=", 1)[0] + "=" in swept) or "the same values"
+
                     raise PreflightError(
-                        f"jobs {other.num} ({' '.join(other.overrides)}) and {num} ({' '.join(job.overrides)}) would share "
+                        f"jobs {other.num} ({show(other)}) and {num} ({show(job)}) would share "
                         f"the folder {folder}; put ${{hydra.job.num}} in hydra.sweep.subdir")
                 seen[folder] = job
                 for part in Path(sub).parts:
@@ -503,6 +517,8 @@ def _compose(compose, name: str, overrides: list[str], parsed) -> Any:
         cfg = compose(name, overrides=overrides, return_hydra_config=True)
     except (HydraException, OmegaConfBaseException) as e:
         raise PreflightError(describe(e, lambda key: _without(compose, name, overrides, key))) from None
+    except Exception as e:  # noqa: BLE001 - Hydra raises plain ValueErrors for some overrides
+        raise PreflightError(f"{' '.join(overrides)}: {_first_line(e)}") from None
     try:
         to_config(job_config(cfg))
     except ConfigError as e:

@@ -145,7 +145,8 @@ def run_to_folder(
         raise
     finally:
         for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            # after a signal, the rest of a burst must not interrupt the way out
+            signal.signal(sig, signal.SIG_IGN if signals.fired else handler)
     return manifest
 
 

@@ -92,3 +92,52 @@ def test_multirun_gives_each_job_its_own_folder(cli, tmp_path):
     for j in jobs:
         man = json.loads((tmp_path / "sweep" / j / "manifest.json").read_text())
         assert man["status"] == "completed"
+
+
+def _complete(tmp_path, line):
+    """What bash completes for `line` (the cursor at its end), with stmcts's completion script."""
+    import shlex
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    shim = tmp_path / "bin"
+    shim.mkdir(exist_ok=True)
+    exe = shim / "stmcts"
+    exe.write_text(f"#!/bin/sh\nexec {shlex.quote(sys.executable)} -m stmcts.cli \"$@\"\n")
+    exe.chmod(0o755)
+    script = subprocess.run([sys.executable, "-m", "stmcts.cli", "completion", "bash"], capture_output=True, text=True,
+                            check=True, cwd=ROOT).stdout
+    words = line.split(" ")
+    prog = "\n".join([
+        script,
+        f"COMP_LINE={shlex.quote(line)}; COMP_POINT={len(line)}",
+        "COMP_WORDS=(" + " ".join(shlex.quote(w) for w in words) + f"); COMP_CWORD={len(words) - 1}",
+        "_stmcts; printf '%s\\n' \"${COMPREPLY[@]}\"",
+    ])
+    env = dict(__import__("os").environ, PATH=f"{shim}:{__import__('os').environ['PATH']}")
+    r = subprocess.run(["bash", "-c", prog], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.split()
+
+
+def test_tab_completion_in_a_real_bash(tmp_path):
+    assert _complete(tmp_path, "stmcts pl") == ["plot"]
+    assert {"planner=mpts", "planner=uct", "planner=lawnmower"} <= set(_complete(tmp_path, "stmcts run planner="))
+    assert "planner.iterations=" in _complete(tmp_path, "stmcts run planner.ite")
+    assert "scenario=double_gyre" in _complete(tmp_path, "stmcts run scenario=d")
+    (tmp_path / "sweeps").mkdir()
+    assert _complete(tmp_path, "stmcts plot sw") == ["sweeps"]
+    assert "--format" in _complete(tmp_path, "stmcts plot --f")
+
+
+def test_hydra_completion_query_without_the_script_is_one_line(cli):
+    r = cli(["run", "-sc", "query=bash"])
+    assert r.returncode == 2 and "COMP_LINE is not set" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_snapshot_steps_follow_the_missions_length(cli, tmp_path):
+    r = cli(["run", "planner=uct", "mission.steps=6", "mission.actions_per_step=1", "planner.iterations=3", "hydra.run.dir=r"])
+    assert r.returncode == 0, r.stderr
+    assert sorted(pd.read_parquet(tmp_path / "r" / "snapshots.parquet")["step"].unique()) == [1, 3, 4, 5]

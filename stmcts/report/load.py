@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 #: Settings that never define a comparison group: the seed, where output goes, Hydra's own.
 IGNORED_PREFIXES = ("seed", "output.", "hydra.", "experiment")
@@ -59,16 +62,18 @@ def _ignored(key: str) -> bool:
 
 
 def find_runs(paths: list[Path]) -> list[Path]:
-    """Run folders (those holding a manifest.json) under any of the paths."""
+    """Folders holding a manifest.json at or under any of the paths (a manifest anywhere, at a
+    sweep's root too, never hides the runs below it)."""
     found = []
     for p in paths:
         p = Path(p)
         if not p.exists():
             raise PlotError(f"{p}: no such file or folder")
+        if not p.is_dir():
+            raise PlotError(f"{p}: not a folder (give run or sweep folders)")
         if (p / "manifest.json").is_file():
             found.append(p)
-        else:
-            found.extend(sorted(m.parent for m in p.rglob("manifest.json")))
+        found.extend(m.parent for m in p.rglob("manifest.json") if m.parent != p)
     return sorted(set(found))
 
 
@@ -77,11 +82,13 @@ IGNORED_CHOICES = ("hydra/", "planner", "experiment", "schema")
 
 
 def _yaml(path: Path) -> Any:
+    """A YAML file read safely (no tags, nothing executed), by libyaml where installed."""
     import yaml
 
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
     try:
-        return yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError):
+        return yaml.load(path.read_text(), Loader=loader)  # noqa: S506 - a safe loader
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
         return None
 
 
@@ -101,34 +108,99 @@ def _settings(folder: Path, overrides: dict[str, str]) -> dict[str, Any]:
     return out
 
 
-def load_runs(paths: list[Path]) -> tuple[list[Run], list[str]]:
-    """Read every completed run; return them (grouped) and 'folder: reason' for the skipped."""
+def _manifest_problem(m: Any) -> str | None:
+    """What is wrong with a manifest for plotting, or None."""
+    if not isinstance(m, dict):
+        return f"manifest.json holds a {type(m).__name__}, not a mapping"
+    if not isinstance(m.get("planner"), str) or not m["planner"]:
+        return "manifest.json names no planner"
+    seed = m.get("seed")
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        return f"manifest.json has seed {seed!r}, not an integer >= 0"
+    if m.get("overrides") is not None and not (isinstance(m["overrides"], list) and all(isinstance(o, str) for o in m["overrides"])):
+        return "manifest.json's overrides are not a list of strings"
+    return None
+
+
+def _identity(folder: Path, m: dict) -> tuple:
+    """What makes two folders the same run: the process that wrote it (a copy or a link of a run
+    folder has the same manifest)."""
+    return (m.get("host"), m.get("pid"), m.get("started"), m.get("planner"), m.get("seed"), tuple(m.get("overrides") or ()))
+
+
+def _read_metrics(folder: Path):
+    """(metrics DataFrame, None) or (None, why it cannot be used)."""
     import pandas as pd
 
+    try:
+        metrics = pd.read_parquet(folder / "metrics.parquet")
+    except Exception as e:  # noqa: BLE001 - pyarrow raises many types for a corrupt file
+        return None, f"metrics.parquet: unreadable ({e.__class__.__name__})"
+    need = ("rmse", "distance", "step")
+    if metrics.empty or not set(need) <= set(metrics.columns):
+        return None, "metrics.parquet: missing rows or columns"
+    for c in need:
+        if not pd.api.types.is_numeric_dtype(metrics[c]):
+            return None, f"metrics.parquet: column {c!r} is {metrics[c].dtype}, not numeric"
+        if not np.isfinite(metrics[c].to_numpy(dtype=float)).all():
+            return None, f"metrics.parquet: column {c!r} has non-finite values"
+    if metrics["step"].duplicated().any():
+        return None, "metrics.parquet: a step appears twice"
+    return metrics, None
+
+
+def load_runs(paths: list[Path], progress: bool | None = None) -> tuple[list[Run], list[str]]:
+    """Read every completed run; return them (grouped) and 'folder: reason' for the skipped:
+    unreadable or malformed manifests and tables, runs not completed, and the second and later
+    folders of one run (a copy or a link), so nothing is counted twice."""
+    folders = find_runs(paths)
+    if progress is None:
+        progress = sys.stderr.isatty() and len(folders) > 50
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(folders), desc="reading runs", unit="run", leave=False)
     runs, skipped = [], []
-    for folder in find_runs(paths):
+    seen: dict[tuple, Path] = {}
+    real: dict[Path, Path] = {}
+    for folder in folders:
+        if bar is not None:
+            bar.update(1)
+        where = folder.resolve()
+        if where in real:
+            skipped.append(f"{folder}: the same folder as {real[where]} (a link); counted once")
+            continue
+        real[where] = folder
         try:
             manifest = json.loads((folder / "manifest.json").read_text())
-        except (OSError, ValueError) as e:
+        except (OSError, ValueError, UnicodeDecodeError) as e:
             skipped.append(f"{folder}: unreadable manifest.json ({e.__class__.__name__})")
+            continue
+        problem = _manifest_problem(manifest)
+        if problem:
+            skipped.append(f"{folder}: {problem}")
             continue
         status = manifest.get("status")
         if status != "completed":
             skipped.append(f"{folder}: status {status!r}, not completed")
             continue
-        try:
-            metrics = pd.read_parquet(folder / "metrics.parquet")
-        except Exception as e:  # noqa: BLE001 - pyarrow raises many types for a corrupt file
-            skipped.append(f"{folder}/metrics.parquet: unreadable ({e.__class__.__name__})")
+        key = _identity(folder, manifest)
+        if key in seen:
+            skipped.append(f"{folder}: the same run as {seen[key]} (a copy); counted once")
             continue
-        if metrics.empty or not {"rmse", "distance", "step"} <= set(metrics.columns):
-            skipped.append(f"{folder}/metrics.parquet: missing rows or columns")
+        metrics, why = _read_metrics(folder)
+        if why:
+            skipped.append(f"{folder}/{why}")
             continue
+        seen[key] = folder
         overrides = _parse_overrides(manifest.get("overrides"))
         runs.append(
             Run(folder, str(manifest["planner"]), int(manifest["seed"]), _settings(folder, overrides),
                 frozenset(overrides), metrics, baseline=manifest.get("baseline") is True)
         )
+    if bar is not None:
+        bar.close()
     assign_groups(runs)
     return runs, skipped
 

@@ -70,6 +70,15 @@ def main(argv: list[str]) -> None:
     args = ap.parse_args(argv)
     out = args.out or (args.paths[0] / "plots")
     try:
+        for p in args.paths:
+            if not p.exists():
+                raise PlotError(f"{p}: no such file or folder")
+        if out.exists() and not out.is_dir():
+            raise PlotError(f"--out {out}: a file is there, not a folder")
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise PlotError(f"--out {out}: cannot make the folder ({e.strerror or e})") from None
         if args.animate is not None:
             from stmcts.report.animate import animate
 
