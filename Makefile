@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 RUN_ARGS ?=
 
-.PHONY: run test bench test-ray clean
+.PHONY: run test bench test-ray clean constraints
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -14,13 +14,13 @@ $(BIN)/python:
 
 # Re-install only when the project description changes; then compile the search core once
 # (Numba caches it on disk), so the first mission starts at once.
-$(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e .
+$(STAMP): pyproject.toml constraints.txt | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e .
 	$(BIN)/python -m stmcts.planners.core
 	touch $@
 
-$(TEST_STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+$(TEST_STAMP): pyproject.toml constraints.txt | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
 	$(BIN)/python -m stmcts.planners.core
 	touch $@ $(STAMP)
 
@@ -42,6 +42,16 @@ bench: $(TEST_STAMP)
 
 test-ray: .venv-ray/.installed
 	scripts/test_ray.sh
+
+# Re-pin the stack: the newest versions pyproject.toml allows, in a throw-away environment.
+constraints:
+	rm -rf .venv-pin
+	$(PYTHON) -m venv .venv-pin
+	.venv-pin/bin/python -m pip install --quiet --upgrade pip
+	.venv-pin/bin/python -m pip install --quiet -e '.[test]'
+	{ head -4 constraints.txt; .venv-pin/bin/pip freeze --exclude-editable; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt
+	rm -rf .venv-pin
 
 clean:
 	rm -rf $(VENV) .venv-ray build *.egg-info

@@ -1,10 +1,12 @@
-"""Benchmarks: tree-search speed, mission wall time and memory, GP fit against scikit-learn,
-scaling, start-up. Prints a table and writes it as CSV and JSON.
+"""Benchmarks: tree-search speed (one decision, and over whole missions), mission wall time and
+memory, the long-memory models, the compile, GP fit against scikit-learn, scaling, start-up, the
+paper's 60-mission experiment. Prints a table and writes it as CSV and JSON.
 
     .venv/bin/python scripts/bench.py [--quick] [--out DIR] [--only SECTION...] [--against REV]
 
-``--against REV`` also runs commit REV's own search and mission benchmarks in this session and
-reports each of our numbers as a ratio to its (``make bench BENCH_ARGS='--against ff9ad1d'``).
+``--against REV`` also runs commit REV's own search and mission benchmarks, and its paper
+experiment, in this session and reports each of our numbers as a ratio to its
+(``make bench BENCH_ARGS='--against 1f023f9'``).
 
 Every ratio compares two things measured in this same run (the machine is noisy). scikit-learn
 is needed only for the GP section (``pip install -e '.[test]'``); without it that section is
@@ -80,24 +82,30 @@ def mid_mission_state(cfg: Config, seed: int = 0):
     return planner, gp, pose
 
 
-def iterations_per_second(cfg: Config, repeats: int, generic_rollout: bool = False) -> float:
+def iterations_per_second(cfg: Config, repeats: int, generic_rollout: bool = False, core: str | None = None) -> float:
     """Iterations per second of whole decisions (reward set-up included), median of repeats.
 
     generic_rollout: roll out with RandomRollout's loop, which builds and evaluates every state
-    it passes (what the search did before it had PathProblem.rollout): the in-run baseline.
+    it passes: the in-run baseline of the Python search. core: 'python' or 'compiled' (the
+    planner's default if None).
     """
+    if core is not None:
+        import dataclasses
+
+        cfg = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, core=core))
     planner, gp, pose = mid_mission_state(cfg)
     rng = np.random.default_rng(1)
-
     view = View(gp, pose, 0, 2)
 
     def plan():
+        if not generic_rollout:
+            problem = planner.problem(view)
+            return planner._search(problem, pose, rng)
         problem = planner.problem(view)
-        if generic_rollout:
-            problem.rollout = types.MethodType(RandomRollout.rollout, problem)
+        problem.rollout = types.MethodType(RandomRollout.rollout, problem)
         return search(problem, problem.root(pose), planner.search_params(), rng)
 
-    plan()  # warm-up
+    plan()  # warm-up (and the compile, or the cache's load)
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
@@ -110,15 +118,17 @@ def bench_search(quick: bool) -> None:
     reps = 3 if quick else 9
     for kind in ("uct", "pareto", "mpts"):
         row("search", f"{kind} iterations/s (200 it, 11 prims, rollout 2)", iterations_per_second(planner_cfg(kind), reps), "it/s",
-            "median of decisions incl. reward set-up")
-    lean = ROWS[-1]["value"]
-    generic = iterations_per_second(planner_cfg("mpts"), reps, generic_rollout=True)
-    row("search", "mpts iterations/s, generic rollout (baseline)", generic, "it/s", "every rollout state built and evaluated")
-    row("search", "mpts: PathProblem.rollout / generic rollout", lean / generic, "x", "same draws, same returns")
+            "one decision incl. reward set-up; the compiled core")
+    fast = ROWS[-1]["value"]
+    ref = iterations_per_second(planner_cfg("mpts"), reps, core="python")
+    row("search", "mpts iterations/s, the Python search (reference)", ref, "it/s", "the same decision, core=python")
+    row("search", "mpts: compiled / Python search", fast / ref, "x", "same decisions and visit counts (tests/test_core.py)")
 
 
-def mission_subprocess(overrides: list[str], tmp: Path) -> tuple[float, float]:
-    """Wall time (from the manifest) and peak RSS [MB] of one `stmcts run` in its own process."""
+def mission_subprocess(overrides: list[str], tmp: Path, exe: list[str] | None = None, cwd: Path | None = None) -> dict:
+    """One `stmcts run` in its own process: the process's wall time (start-up included), its
+    peak RSS [MB], and from the run's own tables the wall time, the planning time and the
+    iterations."""
     code = (
         "import resource, sys; from stmcts.cli import main; "
         "sys.argv=['stmcts', 'run', *sys.argv[1:]]\n"
@@ -126,30 +136,64 @@ def mission_subprocess(overrides: list[str], tmp: Path) -> tuple[float, float]:
         "print('RSS', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
     )
     out = tmp / f"run{len(list(tmp.iterdir()))}"
-    r = subprocess.run([sys.executable, "-c", code, *overrides, f"hydra.run.dir={out}", "output.progress=false"],
-                       capture_output=True, text=True, cwd=tmp)
-    if r.returncode != 0:
-        raise RuntimeError(r.stderr)
-    rss = float(r.stdout.strip().split("RSS")[-1]) / 1024.0
-    wall = json.loads((out / "manifest.json").read_text())["wall_seconds"]
-    return wall, rss
+    t = time.perf_counter()
+    r = subprocess.run([*(exe or [sys.executable]), "-c", code, *overrides, f"hydra.run.dir={out}", "output.progress=false"],
+                       capture_output=True, text=True, cwd=cwd or tmp)
+    process = time.perf_counter() - t
+    if r.returncode != 0 or "RSS" not in r.stdout:
+        raise RuntimeError(r.stderr[-2000:])
+    import pandas as pd
+
+    m = pd.read_parquet(out / "metrics.parquet")
+    return dict(process=process, rss=float(r.stdout.strip().split("RSS")[-1]) / 1024.0,
+                wall=json.loads((out / "manifest.json").read_text())["wall_seconds"],
+                plan=float(m["plan_seconds"].sum()), iterations=int(m["iterations"].sum()))
 
 
 def bench_missions(quick: bool, tmp: Path) -> None:
     steps = ["mission.steps=10"] if quick else []
     walls = {}
     for kind in ("uct", "pareto", "mpts"):
-        wall, rss = mission_subprocess([f"planner={kind}", "seed=0", *steps], tmp)
-        walls[kind] = wall
-        row("mission", f"{kind} mission wall time{' (10 steps)' if quick else ''}", wall, "s")
-        row("mission", f"{kind} peak RSS", rss, "MB")
+        r = mission_subprocess([f"planner={kind}", "seed=0", *steps], tmp)
+        walls[kind] = r["wall"]
+        row("mission", f"{kind} mission wall time{' (10 steps)' if quick else ''}", r["wall"], "s", "the run's own manifest")
+        row("mission", f"{kind} mission process wall time{' (10 steps)' if quick else ''}", r["process"], "s", "start-up included")
+        row("mission", f"{kind} whole-mission iterations/s", r["iterations"] / r["plan"], "it/s",
+            "the run's own iterations / plan_seconds (reward set-up included)")
+        row("mission", f"{kind} peak RSS", r["rss"], "MB")
     for kind in ("uct", "pareto"):
         row("mission", f"{kind} wall / mpts wall", walls[kind] / walls["mpts"], "x")
-    # Every sample kept: the GP grows by rank-m updates, but each ARV in the search is still
-    # conditioned on all n samples, O(n² m) a primitive.
-    for n_steps in (10,) if quick else (10, 20, 40, 60):
-        wall, rss = mission_subprocess(["planner=mpts", "seed=0", "model.window=null", f"mission.steps={n_steps}"], tmp)
-        row("scaling", f"mpts gp.window=null, {n_steps} steps", wall, "s", f"peak RSS {rss:.0f} MB; every sample kept")
+    # Long memories: every sample kept, and the spatiotemporal models with 30 steps of memory
+    base = walls["mpts"]
+    for name, args in (("model.window=null", ["model.window=null"]), ("model=transport (30 steps)", ["model=transport"]),
+                       ("model=spacetime", ["model=spacetime"])):
+        r = mission_subprocess(["planner=mpts", "seed=0", *args, *steps], tmp)
+        row("memory", f"mpts {name} mission wall time{' (10 steps)' if quick else ''}", r["wall"], "s",
+            f"{r['wall'] / base:.2f} x the window model's; peak RSS {r['rss']:.0f} MB")
+
+
+def bench_compile(tmp: Path) -> None:
+    """The compile in a fresh cache, and its load from the cache, in their own processes."""
+    import shutil
+
+    cache = tmp / "numba-cache"
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    for label in ("first run (compile, fresh cache)", "later runs (load from the cache)"):
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "stmcts.planners.core"], check=True, capture_output=True, env=env)
+        row("compile", f"compiled search: {label}", time.perf_counter() - t, "s", "python -m stmcts.planners.core, a process")
+    shutil.rmtree(cache, ignore_errors=True)
+
+
+def bench_experiment(tmp: Path, exe: str | None = None, cwd: Path | None = None, label: str = "") -> float:
+    """+experiment=paper end to end: 60 missions on every core."""
+    out = tmp / f"paper{label}"
+    cmd = [exe or str(ROOT / ".venv" / "bin" / "stmcts"), "run", "+experiment=paper", f"hydra.sweep.dir={out}"]
+    t = time.perf_counter()
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd or ROOT)
+    if r.returncode != 0:
+        raise RuntimeError(r.stderr[-2000:])
+    return time.perf_counter() - t
 
 
 def bench_gp(quick: bool) -> None:
@@ -225,22 +269,36 @@ def bench_startup() -> None:
 
 def bench_against(rev: str, sections: list[str], quick: bool, tmp: Path) -> None:
     """Run the search and mission benchmarks of commit `rev` (its own scripts/bench.py, in a git
-    worktree) in this session, and add the ratio of each of our numbers to its.
-
-    The old code runs with this checkout's Hydra configs (conf/ is installed from here)."""
+    worktree with its own environment) and, with the experiment section, its paper experiment,
+    in this session; add the ratio of each of our numbers to its."""
     wanted = [s for s in ("search", "mission") if s in sections]
-    if not wanted:
+    if not wanted and "experiment" not in sections:
         return
     wt, out = tmp / "baseline", tmp / "baseline-out"
     subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(wt), rev], check=True, capture_output=True)
     try:
-        print(f"baseline: {rev}'s own benchmark, sections {' '.join(wanted)} ...", flush=True)
-        cmd = [sys.executable, str(wt / "scripts" / "bench.py"), "--only", *wanted, "--out", str(out)]
-        r = subprocess.run(cmd + (["--quick"] if quick else []), cwd=wt, capture_output=True, text=True,
-                           env={**os.environ, "PYTHONPATH": str(wt)})
-        if r.returncode != 0:
-            raise RuntimeError(f"the benchmark of {rev} failed:\n{r.stderr[-2000:]}")
-        theirs = {x["name"]: x for x in json.loads(next(out.glob("*.json")).read_text())["rows"]}
+        venv = wt / ".venv"
+        subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+        subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", "-e", ".[test]"], cwd=wt, check=True,
+                       capture_output=True)
+        theirs = {}
+        if wanted:
+            print(f"baseline: {rev}'s own benchmark, sections {' '.join(wanted)} ...", flush=True)
+            cmd = [str(venv / "bin" / "python"), str(wt / "scripts" / "bench.py"), "--only", *wanted, "--out", str(out)]
+            r = subprocess.run(cmd + (["--quick"] if quick else []), cwd=wt, capture_output=True, text=True)
+            if r.returncode != 0:
+                raise RuntimeError(f"the benchmark of {rev} failed:\n{r.stderr[-2000:]}")
+            theirs = {x["name"]: x for x in json.loads(next(out.glob("*.json")).read_text())["rows"]}
+            # the old benchmark timed a mission by its manifest; time its process as we do ours
+            if "mission" in wanted:
+                steps = ["mission.steps=10"] if quick else []
+                res = mission_subprocess(["planner=mpts", "seed=0", *steps], tmp, exe=[str(venv / "bin" / "python")], cwd=wt)
+                theirs[f"mpts mission process wall time{' (10 steps)' if quick else ''}"] = dict(value=res["process"], unit="s")
+                theirs["mpts whole-mission iterations/s"] = dict(value=res["iterations"] / res["plan"], unit="it/s")
+        if "experiment" in sections and not quick:
+            print(f"baseline: {rev}'s +experiment=paper ...", flush=True)
+            theirs["+experiment=paper, 60 missions on 2 cores"] = dict(
+                value=bench_experiment(tmp, exe=str(venv / "bin" / "stmcts"), cwd=wt, label="-old"), unit="s")
     finally:
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(wt)], capture_output=True)
     for mine in [x for x in ROWS if x["section"] != "against"]:
@@ -256,12 +314,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats and a 10-step mission (smoke test)")
     ap.add_argument("--out", type=Path, default=ROOT / "outputs" / "bench")
-    ap.add_argument("--only", nargs="*", default=None, choices=("search", "mission", "gp", "scaling", "startup"))
+    ap.add_argument("--only", nargs="*", default=None,
+                    choices=("search", "mission", "compile", "gp", "scaling", "startup", "experiment"))
     ap.add_argument("--against", metavar="REV", help="also run commit REV's search and mission benchmarks, and report ratios")
     args = ap.parse_args()
     import tempfile
 
-    sections = args.only or ["search", "mission", "gp", "scaling", "startup"]
+    sections = args.only or ["search", "mission", "compile", "gp", "scaling", "startup", "experiment"]
     print(f"{'section':10s} {'benchmark':44s} {'value':>12s} {'unit':8s} note")
     with tempfile.TemporaryDirectory() as tmp:
         if "search" in sections:
@@ -274,6 +333,10 @@ def main() -> None:
             bench_scaling(args.quick)
         if "startup" in sections:
             bench_startup()
+        if "compile" in sections:
+            bench_compile(Path(tmp))
+        if "experiment" in sections and not args.quick:
+            row("experiment", "+experiment=paper, 60 missions on 2 cores", bench_experiment(Path(tmp)), "s", "end to end")
         if args.against:
             bench_against(args.against, sections, args.quick, Path(tmp))
     args.out.mkdir(parents=True, exist_ok=True)
