@@ -418,17 +418,42 @@ def plan(cl: CommandLine) -> Plan:
             task_keys = [k for k, _, _ in lists if not k.lstrip("+~").startswith(("hydra.", "hydra/"))]
             seen: dict[Path, Job] = {}
             keys = [k for k, _, _ in lists]
+            # only folders that exist can hold a run: list the sweep folder once
+            sd = Path(sweep_dir)
+            existing = {p.name for p in sd.iterdir()} if sd.is_dir() else set()
+            base_choices = {g: (dict(OmegaConf.to_container(c.hydra.runtime.choices)) if "runtime" in c.hydra else {})
+                            for g, c in composed.items()}
+            parts = _INTERP.split(str(template))  # literal, expr, literal, expr, ...
+            cache: dict[tuple, Any] = {}  # (group combination, expr) -> value that does not vary by job
             for num, combo in enumerate(itertools.product(*[vals for _, vals, _ in lists])):
                 values = dict(zip(keys, combo))
                 gcombo = tuple(values[k] for k in group_keys)
                 cfg = composed[gcombo]
-                choices = dict(OmegaConf.to_container(cfg.hydra.runtime.choices)) if "runtime" in cfg.hydra else {}
+                choices = dict(base_choices[gcombo])
                 for k, v in values.items():
                     name = k.lstrip("+~")
                     if name in groups or "/" in name:
                         choices[name] = v
                 plain = {k.lstrip("+~"): v for k, v in values.items()}
-                sub = _resolve_template(str(template), cfg, num, plain, choices, "hydra.sweep.subdir")
+                out_parts = []
+                for i, part in enumerate(parts):
+                    if i % 2 == 0:
+                        out_parts.append(part)
+                        continue
+                    expr = part.strip()
+                    varies = expr in ("hydra.job.num", "hydra:job.num") or expr in plain or expr.startswith("hydra:runtime.choices.")
+                    if varies:
+                        v = _template_value(expr, cfg, num, plain, choices)
+                    else:
+                        if (gcombo, expr) not in cache:
+                            cache[(gcombo, expr)] = _template_value(expr, cfg, num, plain, choices)
+                        v = cache[(gcombo, expr)]
+                    if v is None:
+                        raise PreflightError(f"hydra.sweep.subdir: ${{{expr}}} has no value for job {num}")
+                    out_parts.append(str(v))
+                sub = "".join(out_parts)
+                if any("${" in lit for lit in parts[::2]):
+                    raise PreflightError(f"hydra.sweep.subdir={template!r}: only plain ${{key}} interpolations are supported")
                 folder = Path(sweep_dir) / sub
                 job = Job(num, [f"{k}={values[k]}" for k in task_keys], folder)
                 if folder in seen:
@@ -445,7 +470,7 @@ def plan(cl: CommandLine) -> Plan:
                 for part in Path(sub).parts:
                     if len(part.encode()) > 255:
                         raise PreflightError(f"hydra.sweep.subdir: {part[:40]}... is longer than the 255 bytes a folder name may have")
-                if out.runs:
+                if out.runs and (existing is None or folder.name in existing or len(folder.parts) > len(Path(sweep_dir).parts) + 1):
                     decide(job, resume, overwrite, "hydra.sweep.subdir")
                 out.jobs.append(job)
             return out

@@ -92,7 +92,7 @@ def test_a_planner_from_the_users_own_package_runs_through_the_cli(cli, tmp_path
 
 
 @pytest.mark.parametrize("args, needle", [
-    (["planner=broken"], "planner._target_: straight_planner.NotAPlanner does not implement Planner (missing: plan)"),
+    (["planner=broken"], "planner._target_: broken_planner.NotAPlanner does not implement Planner (missing: plan)"),
     (["planner=straight", "planner._target_=straight_planner.Nope"], "planner._target_: module 'straight_planner' has no 'Nope'"),
     (["planner=straight", "planner._target_=straight_planer.Straight"], "cannot import module 'straight_planer'"),
     (["planner=straight", "planner.turn_penalty=abc"], "planner.turn_penalty='abc' is not allowed: a finite number"),

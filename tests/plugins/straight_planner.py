@@ -1,6 +1,3 @@
-"""A planner defined outside the package, for the open-interface test: the valid primitive
-nearest straight ahead, every time."""
-
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,20 +10,14 @@ class Straight:
     """Always the valid primitive whose end heading turns least."""
 
     name = "straight"
-    turn_penalty: float = 1.0  # a config key of its own
+    turn_penalty: float = 1.0  # a config key of its own: planner.turn_penalty
 
-    def reset(self, ctx):
+    def reset(self, ctx):  # once per mission: primitives, grid, bounds, forecast, ...
         self.ctx = ctx
 
-    def plan(self, view, rng):
+    def plan(self, view, rng):  # view: the model's posterior (view.gp), pose, step t, action s
         lib = self.ctx.library
         valid = np.flatnonzero(lib.valid(view.pose, *self.ctx.bounds))
         if valid.size == 0:
-            return Decision(-1)
-        k = int(valid[np.argmin(self.turn_penalty * np.abs(lib.ends[valid, 2]))])
-        return Decision(k)
-
-
-class NotAPlanner:
-    def reset(self, ctx):
-        pass
+            return Decision(-1)  # the mission turns the robot in place
+        return Decision(int(valid[np.argmin(self.turn_penalty * np.abs(lib.ends[valid, 2]))]))

@@ -1,1 +1,1 @@
-_target_: straight_planner.NotAPlanner
+_target_: broken_planner.NotAPlanner
