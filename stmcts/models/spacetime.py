@@ -23,11 +23,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_triangular
-
 from stmcts.components import check, finite, positive
-from stmcts.gp import Posterior, grow_factor, robust_cholesky, se_kernel
+from stmcts.gp import Posterior, se_kernel
 from stmcts.models.protocol import ModelContext
+from stmcts.models.samples import Samples
 
 
 @dataclass
@@ -50,12 +49,8 @@ class SpaceTimeModel:
         self.ctx = ctx
         gp = ctx.new_gp()
         self.lengthscale, self.signal_var, self.noise_var = gp.lengthscale, gp.signal_var, gp.noise_var
-        self.normalize_y = gp.normalize_y
-        self._X = np.zeros((0, 2))
-        self._y = np.zeros(0)
-        self._t = np.zeros(0, dtype=np.int64)
+        self.s = Samples(gp.normalize_y)
         self._now = 0
-        self._L = self._Linv = None
         self._post: Posterior | None = None
 
     def kernel(self, XA: np.ndarray, tA: np.ndarray, XB: np.ndarray, tB: np.ndarray) -> np.ndarray:
@@ -68,57 +63,44 @@ class SpaceTimeModel:
     def _advance(self, t: int) -> None:
         if t > self._now:
             self._now = t
-            keep = self._now - self._t <= self.memory
-            if not keep.all():
-                self._X, self._y, self._t = self._X[keep], self._y[keep], self._t[keep]
-                self._L = self._Linv = None
+            self.s.keep(self._now - self.s.t <= self.memory)
             self._post = None
-
-    def _factorise(self) -> None:
-        K = self.kernel(self._X, self._t, self._X, self._t)
-        K[np.diag_indices_from(K)] += self.noise_var
-        self._L = robust_cholesky(K)
-        self._Linv = solve_triangular(self._L, np.eye(self._X.shape[0]), lower=True) if self._X.shape[0] else np.zeros((0, 0))
 
     def observe(self, X: np.ndarray, y: np.ndarray, t: int) -> None:
         self._advance(t)
         X = np.asarray(X, dtype=float).reshape(-1, 2)
         if X.shape[0] == 0:
             return
+        s = self.s
         tn = np.full(X.shape[0], t, dtype=np.int64)
-        if self._L is not None:
+        K_on = K_nn = None
+        if s.L is not None:
             K_nn = self.kernel(X, tn, X, tn)
             K_nn[np.diag_indices_from(K_nn)] += self.noise_var
-            self._L, self._Linv = grow_factor(self._L, self._Linv, self.kernel(self._X, self._t, X, tn), K_nn)
-        self._X = np.vstack([self._X, X])
-        self._y = np.concatenate([self._y, np.asarray(y, dtype=float).reshape(-1)])
-        self._t = np.concatenate([self._t, tn])
+            K_on = self.kernel(s.X, s.t, X, tn)
+        s.append(X, y, t, K_on, K_nn)
         self._post = None
 
     def weights(self, t: int) -> np.ndarray:
         """(n,) temporal correlation of each sample with step t."""
-        return np.exp(-0.5 * ((t - self._t) / self.time_lengthscale) ** 2)
+        return np.exp(-0.5 * ((t - self.s.t) / self.time_lengthscale) ** 2)
 
     def at(self, t: int) -> Posterior:
         self._advance(t)
+        s = self.s
         if self._post is None:
-            if self._L is None:
-                self._factorise()
-            y = self._y
-            scale = float(np.sqrt(np.mean(y * y))) if (self.normalize_y and y.size) else 1.0
-            if not np.isfinite(scale) or scale < 1e-300:
-                scale = 1.0
-            z = self._Linv @ (y / scale)
-            alpha = self._Linv.T @ z
-            n = y.size
-            lml = float(-0.5 * z @ z - np.sum(np.log(np.diag(self._L))) - 0.5 * n * np.log(2 * np.pi)) if n else 0.0
+            if s.L is None:
+                K = self.kernel(s.X, s.t, s.X, s.t)
+                K[np.diag_indices_from(K)] += self.noise_var
+                s.factorise(K)
+            scale, alpha, lml = s.solve()
             w = self.weights(t)
-            self._post = Posterior(self._X, alpha * w, self._Linv * w[None, :], self.lengthscale, self.signal_var,
+            self._post = Posterior(s.X, alpha * w, s.Linv * w[None, :], self.lengthscale, self.signal_var,
                                    self.noise_var, scale, lml)
         return self._post
 
     def data_time(self, t: int) -> float | None:
-        if not self._y.size:
+        if not self.s.n:
             return None
         w = self.weights(t)
-        return float(w @ self._t / w.sum())
+        return float(w @ self.s.t / w.sum())

@@ -28,11 +28,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_triangular
-
 from stmcts.components import check
-from stmcts.gp import Posterior, grow_factor, robust_cholesky, se_kernel
+from stmcts.gp import Posterior, se_kernel
 from stmcts.models.protocol import ModelContext
+from stmcts.models.samples import Samples
 
 MAX_MEMORY = 10_000  # steps
 
@@ -63,12 +62,8 @@ class TransportModel:
         self.ctx = ctx
         gp = ctx.new_gp()
         self.lengthscale, self.signal_var, self.noise_var = gp.lengthscale, gp.signal_var, gp.noise_var
-        self.normalize_y = gp.normalize_y
-        self._X = np.zeros((0, 2))  # positions carried to step self._now
-        self._y = np.zeros(0)
-        self._t = np.zeros(0, dtype=np.int64)  # the step each sample was taken at
+        self.s = Samples(gp.normalize_y)  # positions carried to step self._now
         self._now = 0
-        self._L = self._Linv = None  # factor of the current samples, or None: refactorise
         self._post: Posterior | None = None
 
     # ------------------------------------------------------------------------------------------
@@ -83,60 +78,44 @@ class TransportModel:
 
     def _advance(self, t: int) -> None:
         """Carry every sample to step t and drop the ones older than `memory`."""
+        s = self.s
         while self._now < t:
-            if self._X.shape[0]:
-                self._X = self._X + self.ctx.forecast(self._now, self._X)
+            if s.n:
+                s.X = s.X + self.ctx.forecast(self._now, s.X)
             self._now += 1
-            keep = self._now - self._t < self.memory
-            if not keep.all():
-                self._X, self._y, self._t = self._X[keep], self._y[keep], self._t[keep]
-            self._L = self._Linv = None
+            s.keep(self._now - s.t < self.memory)
+            s.invalidate()
             self._post = None
-
-    def _factorise(self) -> None:
-        K = se_kernel(self._X, self._X, self.lengthscale, self.signal_var)
-        K[np.diag_indices_from(K)] += self.noise_var + self._extra_noise(self._now - self._t)
-        self._L = robust_cholesky(K)
-        self._Linv = solve_triangular(self._L, np.eye(self._X.shape[0]), lower=True) if self._X.shape[0] else np.zeros((0, 0))
 
     def observe(self, X: np.ndarray, y: np.ndarray, t: int) -> None:
         self._advance(t)
         X = np.asarray(X, dtype=float).reshape(-1, 2)
         if X.shape[0] == 0:
             return
-        if self._L is not None:  # new samples are fresh (age 0): grow the factor, O(n² m)
+        s = self.s
+        K_on = K_nn = None
+        if s.L is not None:  # new samples are fresh (age 0): grow the factor, O(n² m)
             K_nn = se_kernel(X, X, self.lengthscale, self.signal_var)
             K_nn[np.diag_indices_from(K_nn)] += self.noise_var
-            K_on = se_kernel(self._X, X, self.lengthscale, self.signal_var)
-            self._L, self._Linv = grow_factor(self._L, self._Linv, K_on, K_nn)
-        self._X = np.vstack([self._X, X])
-        self._y = np.concatenate([self._y, np.asarray(y, dtype=float).reshape(-1)])
-        self._t = np.concatenate([self._t, np.full(X.shape[0], t, dtype=np.int64)])
+            K_on = se_kernel(s.X, X, self.lengthscale, self.signal_var)
+        s.append(X, y, t, K_on, K_nn)
         self._post = None
 
     def at(self, t: int) -> Posterior:
         self._advance(t)
+        s = self.s
         if self._post is None:
-            if self._L is None:
-                self._factorise()
-            self._post = self._posterior(self._X)
+            if s.L is None:
+                K = se_kernel(s.X, s.X, self.lengthscale, self.signal_var)
+                K[np.diag_indices_from(K)] += self.noise_var + self._extra_noise(self._now - s.t)
+                s.factorise(K)
+            scale, alpha, lml = s.solve()
+            noise = self.noise_var + self._extra_noise(self._now - s.t)
+            self._post = Posterior(s.X, alpha, s.Linv, self.lengthscale, self.signal_var, self.noise_var, scale, lml, noise)
         return self._post
 
-    def _posterior(self, X: np.ndarray) -> Posterior:
-        y = self._y
-        scale = float(np.sqrt(np.mean(y * y))) if (self.normalize_y and y.size) else 1.0
-        if not np.isfinite(scale) or scale < 1e-300:
-            scale = 1.0
-        yn = y / scale
-        z = self._Linv @ yn
-        alpha = self._Linv.T @ z
-        n = y.size
-        lml = float(-0.5 * z @ z - np.sum(np.log(np.diag(self._L))) - 0.5 * n * np.log(2 * np.pi)) if n else 0.0
-        noise = self.noise_var + self._extra_noise(self._now - self._t)
-        return Posterior(X, alpha, self._Linv, self.lengthscale, self.signal_var, self.noise_var, scale, lml, noise)
-
     def data_time(self, t: int) -> float | None:
-        return float(t) if self._y.size else None
+        return float(t) if self.s.n else None
 
     def ahead(self, t: int, steps: float) -> Posterior:
         """The posterior of step t with every sample carried `steps` further by the forecast (the

@@ -1,0 +1,61 @@
+"""What the long-memory models share: their samples (positions, values, steps) and the Cholesky
+factor of their kernel matrix, grown by one block per action and rebuilt when a step changes the
+samples (moved, aged or dropped)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import solve_triangular
+
+from stmcts.gp import grow_factor, robust_cholesky
+
+
+class Samples:
+    """Positions X (n, 2) [m], values y (n,), steps t (n,) and, once computed, L = chol(K) and
+    L^{-1} for the model's K (kernel plus noise)."""
+
+    def __init__(self, normalize_y: bool):
+        self.normalize_y = normalize_y
+        self.X = np.zeros((0, 2))
+        self.y = np.zeros(0)
+        self.t = np.zeros(0, dtype=np.int64)
+        self.L: np.ndarray | None = None
+        self.Linv: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        return self.y.size
+
+    def keep(self, mask: np.ndarray) -> None:
+        if not mask.all():
+            self.X, self.y, self.t = self.X[mask], self.y[mask], self.t[mask]
+            self.invalidate()
+
+    def invalidate(self) -> None:
+        self.L = self.Linv = None
+
+    def factorise(self, K: np.ndarray) -> None:
+        """L and L^{-1} of K (n, n), the samples' kernel matrix with their noise."""
+        self.L = robust_cholesky(K)
+        self.Linv = solve_triangular(self.L, np.eye(self.n), lower=True) if self.n else np.zeros((0, 0))
+
+    def append(self, X: np.ndarray, y: np.ndarray, t: int, K_on=None, K_nn=None) -> None:
+        """Add one action's samples; with their kernel blocks against the old samples (K_on)
+        and among themselves (K_nn, noise included), grow the factor in O(n² m) if it is current."""
+        if self.L is not None and K_on is not None:
+            self.L, self.Linv = grow_factor(self.L, self.Linv, K_on, K_nn)
+        self.X = np.vstack([self.X, X])
+        self.y = np.concatenate([self.y, np.asarray(y, dtype=float).reshape(-1)])
+        self.t = np.concatenate([self.t, np.full(X.shape[0], t, dtype=np.int64)])
+
+    def solve(self) -> tuple[float, np.ndarray, float]:
+        """(y_scale, α = K^{-1} y/y_scale, the log marginal likelihood of y/y_scale)."""
+        y = self.y
+        scale = float(np.sqrt(np.mean(y * y))) if (self.normalize_y and y.size) else 1.0
+        if not np.isfinite(scale) or scale < 1e-300:
+            scale = 1.0
+        z = self.Linv @ (y / scale)
+        alpha = self.Linv.T @ z
+        n = y.size
+        lml = float(-0.5 * z @ z - np.sum(np.log(np.diag(self.L))) - 0.5 * n * np.log(2 * np.pi)) if n else 0.0
+        return scale, alpha, lml
