@@ -115,35 +115,35 @@ def _centre(field, grid):
 
 
 def test_transport_applies_the_shift_exactly_once():
-    """With a perfect forecast and the paper's uniform current, the transport model's estimate
-    at step t sits on the true centre m_t, and its look-ahead s steps on m_{t+s}; a window model's
-    estimate lags a step behind."""
-    base = Config(seed=1, mission=MissionConfig(steps=14), forecast=ForecastConfig(noise_std=0.0),
-                  planner={"_target_": "stmcts.planners.mpts.MPTS", "iterations": 60})
+    """Samples of the hotspot at step t, looked at from step t + 1: the transport model carried
+    them by v(t), so its estimate sits on m_{t+1}, and its look-ahead of 2 steps on m_{t+3}; the
+    window model's stays on m_t. A shift applied twice (or not at all) would be 5 m off."""
+    from stmcts.world.currents import RotatingUniformCurrent
+    from stmcts.world.fields import hotspot_density
+
+    cur = RotatingUniformCurrent()
+    fc = ForecastCurrent(cur, Grid(), spawn_streams(0)[0], noise_std=0.0)
+    transport, window = TransportModel(memory=30), WindowModel(window=25)
+    for m in (transport, window):
+        m.reset(ModelContext(lambda: GaussianProcess(10.0, 1.0, 0.01), False, Grid(), fc, 1e-5, 5))
+    centres = [np.array([0.0, -30.0])]
+    for t in range(12):
+        centres.append(centres[-1] + cur(t, centres[-1][None])[0])
+    g = np.linspace(-12, 12, 7)
+    ring = np.column_stack([a.ravel() for a in np.meshgrid(g, g)])
+    t = 5
+    X = centres[t] + ring
+    y = hotspot_density(X, centres[t])
+    for m in (transport, window):
+        m.observe(X, y, t)
     grid = Grid()
-    seen = {}
-    import stmcts.mission as mission
-
-    view = mission.View
-
-    def spy(gp, pose, t, s, data_time=None, ahead=None):
-        seen[(t, s)] = (gp.predict_mean_grid(grid.axis), ahead(2).predict_mean_grid(grid.axis) if ahead else None, data_time)
-        return view(gp, pose, t, s, data_time, ahead)
-
-    mission.View = spy
-    try:
-        m = run_mission(dataclasses.replace(base, model=TransportModel(memory=30))).metrics
-    finally:
-        mission.View = view
-    centres = {r["step"]: np.array([r["hotspot_x"], r["hotspot_y"]]) for r in m}
-    v = 5 * np.array([[np.cos(2 * np.pi * k / 60), np.sin(2 * np.pi * k / 60)] for k in range(20)])
-    for t in range(8, 14):
-        if m[t]["distance"] > 12:  # the estimate must have the hotspot in it
-            continue
-        est, ahead, data_time = seen[(t, 1)]
-        assert data_time == t
-        assert np.linalg.norm(_centre(est, grid) - centres[t]) < 2.0
-        assert np.linalg.norm(_centre(ahead, grid) - (centres[t] + v[t] + v[t + 1])) < 2.0
+    c_tr = _centre(transport.at(t + 1).predict_mean_grid(grid.axis), grid)
+    c_win = _centre(window.at(t + 1).predict_mean_grid(grid.axis), grid)
+    c_ahead = _centre(transport.ahead(t + 1, 2.0).predict_mean_grid(grid.axis), grid)
+    assert np.linalg.norm(c_tr - centres[t + 1]) < 0.5
+    assert np.linalg.norm(c_win - centres[t]) < 0.5
+    assert np.linalg.norm(c_ahead - centres[t + 3]) < 0.5
+    assert transport.data_time(t + 1) == t + 1 and window.data_time(t + 1) == t
 
 
 def test_compressed_arv_is_within_its_documented_bound_of_the_full_conditioning():
