@@ -27,7 +27,36 @@ class PredictorKind(StrEnum):
 
 
 def median_shift(field: np.ndarray, velocity: np.ndarray, grid: Grid) -> np.ndarray:
-    """One step of the paper's predictor. field (ny, nx); velocity (ny, nx, 2) [m/step]."""
+    """One step of the paper's predictor. field (ny, nx); velocity (ny, nx, 2) [m/step].
+
+    Compiled (stmcts.planners.core's Numba, the same arithmetic in the same order, so the same
+    bits as :func:`median_shift_reference`, tested); the reference where Numba is missing."""
+    fast = _compiled()
+    if fast is None:
+        return median_shift_reference(field, velocity, grid)
+    field = np.ascontiguousarray(field, dtype=float)
+    med = float(np.median(field))
+    out = np.where(field > med, med, field)
+    fast(field, np.ascontiguousarray(velocity, dtype=float), float(grid.spacing), med, out)
+    return out
+
+
+_KERNEL: list = []
+
+
+def _compiled():
+    if not _KERNEL:
+        try:
+            from stmcts.planners.core import median_shift_splat
+
+            _KERNEL.append(median_shift_splat)
+        except Exception:  # noqa: BLE001 - no Numba: the reference
+            _KERNEL.append(None)
+    return _KERNEL[0]
+
+
+def median_shift_reference(field: np.ndarray, velocity: np.ndarray, grid: Grid) -> np.ndarray:
+    """:func:`median_shift` in numpy (the reference the compiled one is tested against)."""
     med = float(np.median(field))
     hot = field > med
     out = np.where(hot, med, field)

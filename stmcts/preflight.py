@@ -367,6 +367,9 @@ def plan(cl: CommandLine) -> Plan:
             composed: dict[tuple, Any] = {}
             group_values = [lists_by(lists)[k] for k in group_keys]
             for combo in itertools.product(*group_values):
+                if not sweep and not group_keys:  # the base composition is this very case
+                    composed[combo] = base
+                    continue
                 case = {**fixed, **dict(zip(group_keys, combo))}
                 for k in value_keys:
                     case[k] = lists_by(lists)[k][0]

@@ -75,3 +75,16 @@ def test_whole_missions_agree(model):
     pd.testing.assert_series_equal(a["trajectory"]["primitive"], b["trajectory"]["primitive"])
     pd.testing.assert_frame_equal(a["metrics"].drop(columns=["plan_seconds"]), b["metrics"].drop(columns=["plan_seconds"]))
     pd.testing.assert_frame_equal(a["trajectory"], b["trajectory"], rtol=1e-10)
+
+
+def test_compiled_median_shift_is_the_reference_bit_for_bit():
+    from stmcts.predictor import median_shift, median_shift_reference
+    from stmcts.world.grid import Grid
+
+    rng = np.random.default_rng(0)
+    for spacing, n in ((1.0, 151), (2.5, 41)):
+        g = Grid(-(n - 1) * spacing / 2, (n - 1) * spacing / 2, spacing)
+        for _ in range(5):
+            field = rng.gamma(0.5, 1.0, g.shape) * (rng.random(g.shape) < 0.3)
+            vel = rng.normal(0, 4, (*g.shape, 2))
+            np.testing.assert_array_equal(median_shift(field, vel, g), median_shift_reference(field, vel, g))

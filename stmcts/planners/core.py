@@ -797,6 +797,63 @@ def _extend_block(S, m, noise, VD, q, VA, npath, LD, chain, nc, m_of, Hbuf, nD, 
 
 
 # ---------------------------------------------------------------------------------------------
+# The paper's predictor (stmcts.predictor.median_shift)
+# ---------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def median_shift_splat(field, velocity, spacing, med, out):
+    """The splatting of stmcts.predictor.median_shift_reference, in its order of operations: the
+    cells above the median (row-major, as np.nonzero gives them) moved by the velocity and
+    splatted bilinearly, pass by pass of the four neighbours, each pass summed on its own and
+    then added (as the reference's bincounts are). `out` holds the field with the moved cells
+    set to the median; covered cells get max(acc / wsum, med)."""
+    ny, nx = field.shape
+    size = ny * nx
+    acc = np.zeros(size)
+    wsum = np.zeros(size)
+    ta = np.empty(size)
+    tw = np.empty(size)
+    for p in range(4):
+        di = p % 2
+        dj = p // 2
+        ta[:] = 0.0
+        tw[:] = 0.0
+        for iy in range(ny):
+            for ix in range(nx):
+                val = field[iy, ix]
+                if not (val > med):
+                    continue
+                u = ix + velocity[iy, ix, 0] / spacing
+                v = iy + velocity[iy, ix, 1] / spacing
+                i0 = math.floor(u)
+                j0 = math.floor(v)
+                fu = u - i0
+                fv = v - j0
+                if p == 0:
+                    w = (1 - fu) * (1 - fv)
+                elif p == 1:
+                    w = fu * (1 - fv)
+                elif p == 2:
+                    w = (1 - fu) * fv
+                else:
+                    w = fu * fv
+                ii = int(i0) + di
+                jj = int(j0) + dj
+                if 0 <= ii < nx and 0 <= jj < ny:
+                    f = jj * nx + ii
+                    ta[f] += w * val
+                    tw[f] += w
+        for f in range(size):
+            acc[f] += ta[f]
+            wsum[f] += tw[f]
+    for f in range(size):
+        if wsum[f] > 0.25:
+            r = acc[f] / wsum[f]
+            out[f // nx, f % nx] = r if r > med else med
+
+
+# ---------------------------------------------------------------------------------------------
 # From Python
 # ---------------------------------------------------------------------------------------------
 
@@ -871,6 +928,7 @@ def warm_up() -> float:
     X = rng.uniform(-10, 10, (300, 2))
     grid = Grid(-20, 20, 1.0)
     field = np.zeros(grid.shape)
+    median_shift_splat(np.ones((3, 3)), np.zeros((3, 3, 2)), 1.0, 0.5, np.zeros((3, 3)))
     for n in (20, 300):
         gp = GaussianProcess().fit(X[:n], rng.standard_normal(n))
         info = PathInformation(gp, lib, centre=np.zeros(2), compress_above=256)

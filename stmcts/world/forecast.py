@@ -102,6 +102,7 @@ class ForecastCurrent:
         self.persistence = float(persistence)
         self._stream = stream
         self._errors: dict[int, np.ndarray] = {}
+        self._on_grid: dict[int, np.ndarray] = {}
         self._points = grid.points()
         self._factor = se_correlation_factor(grid.axis, self.lengthscale) if self.kind is ForecastError.field else None
 
@@ -136,8 +137,10 @@ class ForecastCurrent:
         return self._errors[t]
 
     def on_grid(self, t: int) -> np.ndarray:
-        """(ny, nx, 2) forecast velocity at every grid cell."""
-        return self.truth(t, self._points).reshape(*self.grid.shape, 2) + self.error(t)
+        """(ny, nx, 2) forecast velocity at every grid cell (cached: treat as read-only)."""
+        if t not in self._on_grid:
+            self._on_grid[t] = self.truth(t, self._points).reshape(*self.grid.shape, 2) + self.error(t)
+        return self._on_grid[t]
 
     def __call__(self, t: int, xy: np.ndarray) -> np.ndarray:
         """(n, 2) forecast velocity at points xy (n, 2) [m]: the truth there plus the error of
