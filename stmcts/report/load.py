@@ -235,18 +235,19 @@ def varying_keys(runs: list[Run]) -> list[str]:
     planner (the planners' own defaults, like their final-action rule, are not a comparison);
     any other key counts if it takes more than one value. A key that a varying config-group
     choice sets, and that does not vary while the choice is held, is told by the choice alone
-    (``current=vortex``, not the vortex's every parameter)."""
-    missing = object()
+    (``current=vortex``, not the vortex's every parameter). A key that only some runs have (runs
+    of an older version, made before the key existed) varies only if the runs that have it differ."""
     keys = sorted({k for r in runs for k in r.settings if not _ignored(k)})
     out = []
-    for k in keys:
+    for k in keys:  # a key some runs lack (made before it existed) is compared among the runs that have it
         if k.startswith("planner."):
             per_planner: dict[str, set] = {}
             for r in runs:
-                per_planner.setdefault(r.planner, set()).add(repr(r.settings.get(k, missing)))
+                if k in r.settings:
+                    per_planner.setdefault(r.planner, set()).add(repr(r.settings[k]))
             if any(len(v) > 1 for v in per_planner.values()):
                 out.append(k)
-        elif len({repr(r.settings.get(k, missing)) for r in runs}) > 1:
+        elif len({repr(r.settings[k]) for r in runs if k in r.settings}) > 1:
             out.append(k)
     choices = [k for k in out if k.startswith("choice:")]
     told = {k for c in choices for k in out if k != c and k.startswith(_domain(c)) and _constant_within(runs, k, c)}

@@ -180,3 +180,26 @@ def test_sweeps_that_differ_in_several_keys_plot_with_values_and_one_legend(cli,
     with Image.open(tmp_path / "figs" / "rmse.png") as im:  # 3 panels in one row of a 3-column grid
         w, h = im.size
     assert w < 4000 and h > 300
+
+
+def test_runs_of_an_older_version_without_a_newer_key_are_not_a_separate_group(cli, tmp_path):
+    """Runs made before a key existed lack it in their config. Mixed with newer runs that all
+    leave it at one value, the key tells nothing apart, so no group label shows it."""
+    import yaml
+
+    a = cli(["run", "-m", "planner=uct,mpts", "seed=0,1", *TINY, "hydra.sweep.dir=new"])
+    b = cli(["run", "-m", "planner=uct,mpts", "seed=2,3", *TINY, "hydra.sweep.dir=old"])
+    assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
+    for cfg_file in (tmp_path / "old").glob("*/.hydra/config.yaml"):  # as an older version wrote them
+        cfg = yaml.safe_load(cfg_file.read_text())
+        del cfg["forecast"]["error"], cfg["model"]
+        cfg_file.write_text(yaml.safe_dump(cfg))
+        hydra_file = cfg_file.with_name("hydra.yaml")
+        h = yaml.safe_load(hydra_file.read_text())
+        del h["hydra"]["runtime"]["choices"]["model"]
+        hydra_file.write_text(yaml.safe_dump(h))
+    r = cli(["plot", str(tmp_path / "new"), str(tmp_path / "old"), "--out", str(tmp_path / "figs")])
+    assert r.returncode == 0, r.stderr
+    t = pd.read_csv(tmp_path / "figs" / "summary.csv")
+    assert list(t["group"].unique()) == ["default"]
+    assert set(t["n_seeds"]) == {4}
