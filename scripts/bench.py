@@ -311,7 +311,7 @@ def bench_against(rev: str, sections: list[str], quick: bool, tmp: Path) -> None
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0].replace("\n", " "))
     ap.add_argument("--quick", action="store_true", help="fewer repeats and a 10-step mission (smoke test)")
     ap.add_argument("--out", type=Path, default=ROOT / "outputs" / "bench")
     ap.add_argument("--only", nargs="*", default=None,

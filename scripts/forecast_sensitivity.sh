@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The forecast-error sensitivity study end to end: 480 missions, then the sensitivity figure and
+# The forecast-error sensitivity study end to end: 640 missions, then the sensitivity figure and
 # table (summary.md: one group per error model and noise level, paired tests against MPTS).
 #   scripts/forecast_sensitivity.sh [extra Hydra overrides...]
 set -euo pipefail

@@ -18,6 +18,7 @@ def bootstrap_ci(x: np.ndarray, level: float = 0.95, n_boot: int = 4000, seed: i
     if n < 2:
         nan = np.full(x.shape[1:], np.nan) if x.ndim > 1 else np.nan
         return nan, nan
+    x = x[np.lexsort(x.reshape(n, -1).T[::-1])]  # a set of samples: the CI must not depend on their order
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, n, (n_boot, n))
     means = x[idx].mean(axis=1)

@@ -75,6 +75,17 @@ def test_bootstrap_ci_agrees_with_scipy():
     assert lo == pytest.approx(ref.low, rel=0.02) and hi == pytest.approx(ref.high, rel=0.02)
 
 
+def test_bootstrap_ci_does_not_depend_on_the_order_of_the_seeds():
+    """The same scores read in another folder order give the same CI, to the bit (a table row
+    of a planner that ignores the swept key must not change between groups)."""
+    rng = np.random.default_rng(1)
+    x, series = rng.normal(size=20), rng.normal(size=(20, 7))
+    perm = rng.permutation(20)
+    assert bootstrap_ci(x) == bootstrap_ci(x[perm])
+    for a, b in zip(bootstrap_ci(series), bootstrap_ci(series[perm])):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_holm_matches_its_definition():
     p = [0.01, 0.04, 0.03, 0.005]
     # sorted: 0.005*4=0.02, 0.01*3=0.03, 0.03*2=0.06, 0.04*1=0.04 -> running max 0.06
