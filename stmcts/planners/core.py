@@ -19,7 +19,7 @@ Layout of the tree (node 0 is the root, one node per iteration):
   Hbuf[i, :m_i, :nD + a_i] and its points Xbuf[i, :m_i]; the full conditioning is read by
   walking up the tree.
 
-The compile takes about 10 s once and is cached on disk (Numba's ``cache=True``); later imports
+The compile takes about 20 s once (19 s in the benchmark) and is cached on disk (Numba's ``cache=True``); later imports
 load it in well under a second.
 """
 
