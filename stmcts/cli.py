@@ -69,12 +69,26 @@ def run(argv: list[str]) -> None:
                     clear(job.folder)
     except PreflightError as e:
         _error(str(e))
+    if p.multirun and p.runs and any(job.action != "skip" for job in p.jobs):
+        _compile_once()
     _hydra_main([*cl.flags, *cl.given, *p.pinned])
     if p.multirun and p.runs:
         bad = failed_jobs(p)
         if bad:
             names = ", ".join(j.folder.name for j in bad[:5]) + (f" and {len(bad) - 5} more" if len(bad) > 5 else "")
             _error(f"{len(bad)} of {len(p.jobs)} jobs did not complete ({names}); each one's line above says why", code=1)
+
+
+def _compile_once() -> None:
+    """Before a sweep's jobs start: load the compiled search from Numba's cache, or, after an
+    install or an update of its source, compile it here once, so that the jobs (in parallel, or
+    on a cluster sharing this file system) load it instead of each compiling it."""
+    import logging
+
+    logging.basicConfig(level=logging.INFO, format="[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
+    from stmcts.planners.tree import compiled_search
+
+    compiled_search()  # None, after one warning, if it cannot be had: the jobs then use the Python search
 
 
 def _completion_query(argv: list[str]) -> None:

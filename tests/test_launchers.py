@@ -35,3 +35,15 @@ def test_slurm_launcher_config_composes_with_the_workload_defaults(cli):
     for line in ("cpus_per_task: 1", "mem_gb: 1", "timeout_min: 10", "array_parallelism: 256",
                  "SlurmLauncher", "OMP_NUM_THREADS=$SLURM_CPUS_PER_TASK"):
         assert line in launcher, line
+
+
+def test_a_sweep_compiles_the_search_once_before_its_jobs_not_in_each(cli, tmp_path):
+    """With an empty Numba cache (a fresh install, or an update of the compiled source), the
+    sweep's own process compiles the search before it launches anything; the jobs, separate
+    processes started together, load it from the cache instead of each compiling it."""
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
+    r = cli(["run", "-m", "hydra/launcher=local", "planner=uct,mpts", "seed=0", *TINY, "hydra.sweep.dir=sw"], env=env)
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.count("compiled the search in") == 1, r.stderr
+    logs = [p.read_text() for p in (tmp_path / "sw").glob("[0-9]*/stmcts.log")]
+    assert len(logs) == 2 and not any("compiled the search" in log for log in logs)

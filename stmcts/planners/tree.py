@@ -22,13 +22,16 @@ _COMPILED: list = []  # [the compiled search, or None if it cannot be had]
 
 
 def compiled_search():
-    """stmcts.planners.core.search, imported (and compiled, or loaded from Numba's cache) on
+    """stmcts.planners.core.search, imported and compiled (or loaded from Numba's cache) on
     first use; None, after one warning naming the cause, if Numba is missing or fails (the
     reference search then runs: the same decisions, slower)."""
     if not _COMPILED:
         try:
             from stmcts.planners import core
 
+            seconds = core.warm_up()  # every specialisation, now: a load from the cache, or the compile
+            if seconds > 3.0:
+                log.info("compiled the search in %.0f s (once: Numba caches it on disk for later runs)", seconds)
             _COMPILED.append(core.search)
         except Exception as e:  # noqa: BLE001 - no numba, an unsupported CPU, a failed compile
             log.warning("the compiled search is unavailable (%s: %s); using the Python search",
