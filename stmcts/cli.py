@@ -71,12 +71,24 @@ def run(argv: list[str]) -> None:
         _error(str(e))
     if p.multirun and p.runs and any(job.action != "skip" for job in p.jobs):
         _compile_once()
+    if p.multirun:
+        _no_second_validation()
     _hydra_main([*cl.flags, *cl.given, *p.pinned])
     if p.multirun and p.runs:
         bad = failed_jobs(p)
         if bad:
             names = ", ".join(j.folder.name for j in bad[:5]) + (f" and {len(bad) - 5} more" if len(bad) > 5 else "")
             _error(f"{len(bad)} of {len(p.jobs)} jobs did not complete ({names}); each one's line above says why", code=1)
+
+
+def _no_second_validation() -> None:
+    """Hydra's basic sweeper composes every job's config once more before it launches any, to
+    catch composition errors early: about 65 ms a job, over 3 minutes for 3,000. The preflight
+    has already composed every combination of the sweep's config-group choices and checked every
+    value, so that pass finds nothing new; skip it (a job that still fails is reported by name)."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+
+    BasicSweeper.validate_batch_is_legal = lambda self, batch: None
 
 
 def _compile_once() -> None:

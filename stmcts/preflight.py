@@ -401,6 +401,8 @@ def plan(cl: CommandLine) -> Plan:
             resume = bool(OmegaConf.select(cfg0, "output.resume"))
             overwrite = bool(OmegaConf.select(cfg0, "output.overwrite"))
             out = Plan(multirun=multirun, runs=not cl.prints)
+            if multirun and out.runs:
+                _check_cluster(cfg0)
             # 3. the jobs and their folders
             HydraConfig.instance().set_config(cfg0)
             if not multirun:
@@ -532,6 +534,19 @@ def _check_hydra(cfg) -> None:
         n = OmegaConf.select(cfg, "hydra.launcher.n_jobs")
         if not isinstance(n, int) or isinstance(n, bool) or n == 0:
             raise PreflightError(f"hydra.launcher.n_jobs={n!r} is not allowed: an integer >= 1, or -1 for every core")
+
+
+def _check_cluster(cfg) -> None:
+    """A Slurm launcher needs Slurm's commands here: say so now, not after Hydra has prepared
+    every job (minutes for thousands) and Submitit has failed with a traceback."""
+    import shutil
+
+    from omegaconf import OmegaConf
+
+    target = str(OmegaConf.select(cfg, "hydra.launcher._target_") or "")
+    if target.endswith(".SlurmLauncher") and shutil.which("srun") is None:
+        raise PreflightError("hydra/launcher=slurm needs a Slurm cluster, and this machine has no srun on PATH; "
+                             "hydra/launcher=local runs the same jobs here")
 
 
 def _compose(compose, name: str, overrides: list[str], parsed) -> Any:

@@ -47,3 +47,16 @@ def test_a_sweep_compiles_the_search_once_before_its_jobs_not_in_each(cli, tmp_p
     assert r.stderr.count("compiled the search in") == 1, r.stderr
     logs = [p.read_text() for p in (tmp_path / "sw").glob("[0-9]*/stmcts.log")]
     assert len(logs) == 2 and not any("compiled the search" in log for log in logs)
+
+
+def test_slurm_without_slurm_is_one_line_before_anything_is_prepared(cli, tmp_path):
+    import shutil
+
+    if shutil.which("srun"):
+        pytest.skip("this machine has Slurm's srun")
+    r = cli(["run", "-m", "hydra/launcher=slurm", "planner=uct,mpts", "seed=range(0,500)", "hydra.sweep.dir=sw"])
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.strip().splitlines() == [
+        "stmcts: error: hydra/launcher=slurm needs a Slurm cluster, and this machine has no srun on PATH; "
+        "hydra/launcher=local runs the same jobs here"]
+    assert not (tmp_path / "sw").exists()
