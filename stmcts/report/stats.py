@@ -21,7 +21,8 @@ def bootstrap_ci(x: np.ndarray, level: float = 0.95, n_boot: int = 4000, seed: i
     x = x[np.lexsort(x.reshape(n, -1).T[::-1])]  # a set of samples: the CI must not depend on their order
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, n, (n_boot, n))
-    means = x[idx].mean(axis=1)
+    chunk = max(1, 2**24 // x.size)  # resamples at a time: x[idx] of 1,000 seeds x 60 steps would be 2 GB at once
+    means = np.concatenate([x[idx[i:i + chunk]].mean(axis=1) for i in range(0, n_boot, chunk)])
     a = (1 - level) / 2
     return np.quantile(means, a, axis=0), np.quantile(means, 1 - a, axis=0)
 

@@ -86,6 +86,19 @@ def test_bootstrap_ci_does_not_depend_on_the_order_of_the_seeds():
         np.testing.assert_array_equal(a, b)
 
 
+def test_bootstrap_ci_of_long_series_is_the_percentile_bootstrap_in_bounded_memory():
+    """1,000 seeds x 60 steps (resampled a chunk at a time, not 4,000 x 1,000 x 60 at once): the
+    percentile bootstrap, resample by resample, on the rows in sorted order."""
+    rng = np.random.default_rng(2)
+    Y = rng.gamma(2.0, 1.0, (1000, 60))
+    lo, hi = bootstrap_ci(Y, n_boot=300)
+    rows = Y[np.lexsort(Y.T[::-1])]
+    idx = np.random.default_rng(0).integers(0, 1000, (300, 1000))
+    means = np.stack([rows[i].mean(axis=0) for i in idx])
+    np.testing.assert_allclose(lo, np.quantile(means, 0.025, axis=0), rtol=1e-14)
+    np.testing.assert_allclose(hi, np.quantile(means, 0.975, axis=0), rtol=1e-14)
+
+
 def test_holm_matches_its_definition():
     p = [0.01, 0.04, 0.03, 0.005]
     # sorted: 0.005*4=0.02, 0.01*3=0.03, 0.03*2=0.06, 0.04*1=0.04 -> running max 0.06
