@@ -304,10 +304,19 @@ def to_config(cfg: Any) -> Config:
     return obj
 
 
+MOVED_KEYS = {  # keys of earlier versions (and of the spec) -> where they live now
+    "gp.window": "model.window (the window model's, model=window, the default)",
+}
+
+
 def unknown_key_message(dotted: str, composed: Any = None) -> str:
     """'unknown key X; allowed: ...' listing the keys beside X: the schema's, or, inside a
-    pluggable part, its class's fields (looked up through `composed`'s ``_target_``)."""
+    pluggable part, its class's fields (looked up through `composed`'s ``_target_``); for a key
+    that moved, where it is now."""
     import dataclasses
+
+    if dotted.lstrip("+~") in MOVED_KEYS:
+        return f"unknown key '{dotted}': it is now {MOVED_KEYS[dotted.lstrip('+~')]}"
 
     node: type = Config
     parts = dotted.split(".")

@@ -46,6 +46,7 @@ def test_run_writes_the_run_folder(cli, tmp_path):
         ("planner=uct planner.lookahead=2", "unknown key 'planner.lookahead'; allowed: planner.iterations"),
         ("+foo=1", "unknown key 'foo'; allowed: seed, env"),
         ("model.window=0", "model.window=0"),
+        ("gp.window=null", "unknown key 'gp.window': it is now model.window"),
         ("planner.predictor=bad", "planner.predictor='bad' is not allowed: one of auto, median_shift, advect, model"),
         ("model=spacetime planner.predictor=model", "planner.predictor='model' is not allowed: only with a model that predicts ahead"),
         ("model=transport gp.optimize=true", "gp.optimize=True is not allowed: only with model=window"),
