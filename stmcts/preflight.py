@@ -285,9 +285,42 @@ def _template_value(expr: str, cfg, job_num: int, values: dict[str, str], choice
             return job_num
         return OmegaConf.select(cfg.hydra, path)
     if expr in values:
-        return values[expr]
+        return _typed(cfg, expr, values[expr])
     v = OmegaConf.select(cfg, expr, throw_on_missing=False)
     return v
+
+
+def _typed(cfg, key: str, raw: str):
+    """An override's value as the job's config will hold it, and so as Hydra prints it into a
+    folder name: a float key given '0' holds 0.0 ('std0.0'), a bool key given 'true' holds True,
+    an untyped key given '1e-3' holds 0.001."""
+    from omegaconf import DictConfig
+    from omegaconf.nodes import FloatNode
+
+    parent_key, _, leaf = key.rpartition(".")
+    parent = cfg if not parent_key else _select_node(cfg, parent_key)
+    node = parent._get_node(leaf) if isinstance(parent, DictConfig) else None
+    if _PLAIN_INT.fullmatch(raw) and not isinstance(node, FloatNode):
+        return raw  # the common case (seeds), without the parser
+    try:
+        from hydra.core.override_parser.overrides_parser import OverridesParser
+
+        value = OverridesParser.create().parse_override(f"{key}={raw}").value()
+        return float(value) if isinstance(node, FloatNode) and isinstance(value, (int, float)) else value
+    except Exception:  # noqa: BLE001 - the check phase has already reported a bad value
+        return raw
+
+
+_PLAIN_INT = re.compile(r"-?[0-9]+")
+
+
+def _select_node(cfg, key: str):
+    from omegaconf import OmegaConf
+
+    try:
+        return OmegaConf.select(cfg, key, throw_on_missing=False)
+    except Exception:  # noqa: BLE001 - an interpolation the check phase has already reported
+        return None
 
 
 def _resolve_template(template: str, cfg, job_num: int, values: dict[str, str], choices: dict[str, str], key: str) -> str:

@@ -21,8 +21,10 @@ from stmcts.config import Config, ConfigError, to_config
 log = logging.getLogger("stmcts")
 
 
-class _Interrupted(Exception):
-    """SIGINT or SIGTERM, raised between writes so the run folder is finalised consistently."""
+class _Interrupted(BaseException):
+    """SIGINT or SIGTERM, raised between writes so the run folder is finalised consistently. A
+    BaseException, as KeyboardInterrupt is, so that no ``except Exception`` on the way (a
+    fallback around the compiled search, a user's planner) can swallow it."""
 
     def __init__(self, signum: int):
         super().__init__(signum)

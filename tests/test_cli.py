@@ -142,3 +142,15 @@ def test_snapshot_steps_follow_the_missions_length(cli, tmp_path):
     r = cli(["run", "planner=uct", "mission.steps=6", "mission.actions_per_step=1", "planner.iterations=3", "hydra.run.dir=r"])
     assert r.returncode == 0, r.stderr
     assert sorted(pd.read_parquet(tmp_path / "r" / "snapshots.parquet")["step"].unique()) == [1, 3, 4, 5]
+
+
+def test_the_shipped_sensitivity_preset_runs_resumes_and_exits_0(cli, tmp_path):
+    """Its folder names hold typed values (a float key given 0 is 'std0.0'): the preflight must
+    name the folders as Hydra does, or it reports completed jobs as failed and resumes nothing."""
+    args = ["run", "+experiment=forecast_sensitivity", "planner=mpts", "forecast.error=bias", "forecast.noise_std=0,1",
+            "seed=0", *TINY, "hydra.launcher.n_jobs=1", "hydra.sweep.dir=sw"]
+    r = cli(args)
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in (tmp_path / "sw").glob("[0-9]*")) == ["0_mpts_bias_std0.0_seed0", "1_mpts_bias_std1.0_seed0"]
+    r = cli(args)
+    assert r.returncode == 0 and (r.stdout + r.stderr).count("already holds this completed run; skipped") == 2, r.stderr

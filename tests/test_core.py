@@ -88,3 +88,19 @@ def test_compiled_median_shift_is_the_reference_bit_for_bit():
             field = rng.gamma(0.5, 1.0, g.shape) * (rng.random(g.shape) < 0.3)
             vel = rng.normal(0, 4, (*g.shape, 2))
             np.testing.assert_array_equal(median_shift(field, vel, g), median_shift_reference(field, vel, g))
+
+
+def test_a_signal_during_the_compile_is_an_interrupt_not_a_failed_compile(monkeypatch):
+    """SIGINT/SIGTERM arrive as the runner's interrupt, wherever the mission is; in the compile
+    (or its load from the cache) it must end the run, not switch it to the Python search."""
+    from stmcts.planners import core, tree
+    from stmcts.runner import _Interrupted
+
+    def interrupted():
+        raise _Interrupted(2)
+
+    monkeypatch.setattr(core, "warm_up", interrupted)
+    monkeypatch.setattr(tree, "_COMPILED", [])
+    with pytest.raises(_Interrupted):
+        tree.compiled_search()
+    assert tree._COMPILED == []  # nothing decided: the next run tries again
