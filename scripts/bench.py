@@ -1,3 +1,4 @@
+#!/usr/bin/env python
 """Benchmarks: tree-search speed (one decision, and over whole missions), mission wall time and
 memory, the long-memory models, the compile, GP fit against scikit-learn, scaling, start-up, the
 paper's 60-mission experiment. Prints a table and writes it as CSV and JSON.

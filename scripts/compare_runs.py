@@ -1,3 +1,4 @@
+#!/usr/bin/env python
 """Compare two sets of runs of the same planners and seeds, e.g. a sweep before and after a change.
 
     .venv/bin/python scripts/compare_runs.py OLD NEW

@@ -1,3 +1,4 @@
+#!/usr/bin/env python
 """How far off is the predicted hotspot centre, per forecast error model?
 
     .venv/bin/python scripts/forecast_error.py [--seeds 20] [--out outputs/forecast_error]

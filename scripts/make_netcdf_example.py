@@ -1,3 +1,4 @@
+#!/usr/bin/env python
 """Write the offline NetCDF example: a truth and a forecast of the same ten hours of a coastal
 current, as a high-resolution model would give them (CF conventions, lon/lat, hourly-ish output).
 

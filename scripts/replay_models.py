@@ -1,3 +1,4 @@
+#!/usr/bin/env python
 """Score field models on the samples of finished runs, with the robot's path held fixed.
 
     .venv/bin/python scripts/replay_models.py RUNS... [--model SPEC ...] [--noise-std S] [--out DIR]

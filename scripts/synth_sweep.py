@@ -1,3 +1,4 @@
+#!/usr/bin/env python
 """Make a big sweep folder out of a small real one, for timing `stmcts plot` (issue: 3,000 runs).
 
     .venv/bin/python scripts/synth_sweep.py SWEEP OUT --runs 3000

@@ -350,7 +350,12 @@ def _unknown_part_key(dotted: str, prefix: str, composed: Any) -> str:
         cls = None
     if cls is None or not dataclasses.is_dataclass(cls):
         return f"unknown key '{dotted}'"
-    allowed = ", ".join(f"{prefix}.{f.name}" for f in dataclasses.fields(cls) if f.init)
+    fields = [f.name for f in dataclasses.fields(cls) if f.init]
+    leaf = dotted.lstrip("+~")[len(prefix) + 1:]
+    if leaf in fields:  # the class has it, the YAML does not list it: Hydra cannot set it without '+'
+        return (f"{dotted} is a field of {cls.__name__} that its YAML does not list: add '{leaf}: ...' to the YAML, "
+                f"or write +{dotted.lstrip('+~')}=...")
+    allowed = ", ".join(f"{prefix}.{f}" for f in fields)
     return f"unknown key '{dotted}'; allowed: {allowed}"
 
 

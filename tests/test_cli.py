@@ -34,6 +34,7 @@ def test_run_writes_the_run_folder(cli, tmp_path):
         ("planner=mptss", "planner=mptss is not an option; allowed: greedy, lawnmower, mpts, oracle, pareto, uct"),
         ("seed=abc", "seed=abc"),
         ("planner.iterations=0", "planner.iterations=0"),
+        ("planner.iterations=100000000", "planner.iterations=100000000 is not allowed: an integer in [1, 1000000]"),
         ("planner.iterations=-5", "planner.iterations=-5"),
         ("mission.steps=0", "mission.steps=0"),
         ("forecast.noise_std=-1", "forecast.noise_std=-1"),

@@ -104,3 +104,18 @@ def test_a_signal_during_the_compile_is_an_interrupt_not_a_failed_compile(monkey
     with pytest.raises(_Interrupted):
         tree.compiled_search()
     assert tree._COMPILED == []  # nothing decided: the next run tries again
+
+
+def test_a_budget_too_big_for_the_compiled_tree_runs_the_python_search():
+    """The core reserves its tree for the deepest possible chain, O(iterations²): past
+    MAX_TREE_BYTES (about 3,300 iterations here) it is not used, and the planner's decision is
+    the Python search's (which allocates per node)."""
+    from stmcts.planners.core import MAX_TREE_BYTES, tree_bytes
+
+    cfg, lib, gp, pose, fc = _decision_state("mpts", 0)
+    small, big = make_planner(cfg, lib, fc, iterations=200), make_planner(cfg, lib, fc, iterations=4000)
+    problem = big.problem(View(gp, pose, 0, 2))
+    assert tree_bytes(problem, small.search_params()) < MAX_TREE_BYTES < tree_bytes(problem, big.search_params())
+    assert supports(problem, small.search_params()) and not supports(problem, big.search_params())
+    reference = search(problem, problem.root(pose), big.search_params(), np.random.default_rng(3))
+    assert big._search(problem, pose, np.random.default_rng(3)).action == reference.action

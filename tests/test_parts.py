@@ -178,3 +178,18 @@ def test_grid_variance_and_nlpd_against_sklearn_and_scipy():
     truth = np.sin(g.points()[:, 0] / 5)
     var = sd**2 + 0.02
     assert nlpd(truth, mu, var) == pytest.approx(-np.mean(norm.logpdf(truth, mu, np.sqrt(var))), rel=1e-10)
+
+
+def test_a_field_the_plugins_yaml_leaves_out_says_how_to_set_it(cli, tmp_path):
+    """The README's plug-in: a YAML with only `_target_`. Its class's field is set with '+', and
+    without the '+' the one line says so (it used to say 'unknown key X; allowed: X')."""
+    conf = tmp_path / "myconf" / "planner"
+    conf.mkdir(parents=True)
+    (conf / "bare.yaml").write_text("_target_: straight_planner.Straight\n")
+    env = {"PYTHONPATH": str(PLUGINS)}
+    base = ["run", "--config-dir", str(tmp_path / "myconf"), "planner=bare", *TINY[:2]]
+    r = cli([*base, "planner.turn_penalty=2", "hydra.run.dir=a"], env=env)
+    assert r.returncode == 2 and r.stderr.strip() == (
+        "stmcts: error: planner.turn_penalty is a field of Straight that its YAML does not list: "
+        "add 'turn_penalty: ...' to the YAML, or write +planner.turn_penalty=..."), r.stderr
+    assert cli([*base, "+planner.turn_penalty=2", "hydra.run.dir=b"], env=env).returncode == 0

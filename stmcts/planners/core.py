@@ -858,13 +858,36 @@ def median_shift_splat(field, velocity, spacing, med, out):
 # ---------------------------------------------------------------------------------------------
 
 
+MAX_TREE_BYTES = 4 * 1024**3  # what the core may reserve for one decision's tree (np.empty: only the pages
+# a tree touches become memory; a larger budget fails to allocate, so the Python search takes over)
+
+
+def tree_bytes(problem, params) -> int:
+    """The bytes :func:`search_core` reserves for the conditioning blocks of its nodes: sized
+    for the deepest tree the budget allows (a chain of `iterations` edges), so they grow with
+    the square of planner.iterations (17 MB at the paper's 200, 4 GB at 3,200)."""
+    from stmcts.planners.search import Backup
+
+    M = problem.library.points.shape[1]
+    N = params.iterations + 1
+    horizon = params.horizon_edges() if params.backup is Backup.horizon else -1
+    dmax = N + params.rollout_depth if horizon <= 0 else horizon
+    rmax = max(params.rollout_depth, horizon, 1)
+    nD = problem.info.root.P.shape[0]
+    return 8 * (N + rmax + 1) * M * (nD + M * (dmax + rmax + 2))
+
+
 def supports(problem, params) -> bool:
     """Whether the compiled core runs this search: a PathProblem with its own selection rule
-    (UCB1 on [ARV], Pareto-UCB on [hotspot, ARV]) and no time budget (the core has no clock)."""
+    (UCB1 on [ARV], Pareto-UCB on [hotspot, ARV]), no time budget (the core has no clock) and a
+    tree that fits in MAX_TREE_BYTES (:func:`tree_bytes`: about 3,300 iterations with the
+    default primitives and window)."""
     from stmcts.planners.problem import PathProblem
     from stmcts.planners.search import Selection
 
     if type(problem) is not PathProblem or params.time_budget_ms is not None:
+        return False
+    if tree_bytes(problem, params) > MAX_TREE_BYTES:
         return False
     D = problem.n_objectives
     return (params.selection is Selection.ucb1 and D == 1) or (params.selection is Selection.pareto_ucb and D == 2)

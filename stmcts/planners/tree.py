@@ -17,8 +17,10 @@ from stmcts.planners.search import Backup, FinalRule, SearchParams, Selection, s
 from stmcts.rewards import OutsideAnchors, PathInformation
 
 MAX_HORIZON = 1000  # edges
+MAX_ITERATIONS = 1_000_000  # per decision: about 4 minutes of the Python search, which budgets this big use
 log = logging.getLogger("stmcts")
 _COMPILED: list = []  # [the compiled search, or None if it cannot be had]
+_BIG_TREE: list = []  # [True] once a budget too big for the compiled core's tree has been reported
 
 
 def compiled_search():
@@ -82,8 +84,8 @@ class TreePlanner:
 
     def __post_init__(self) -> None:
         self.final, self.backup, self.core = FinalRule(self.final), Backup(self.backup), Core(self.core)
-        check(self.iterations >= 1, "iterations", self.iterations, "an integer >= 1")
-        check(self.rollout_depth >= 0, "rollout_depth", self.rollout_depth, "an integer >= 0")
+        check(1 <= self.iterations <= MAX_ITERATIONS, "iterations", self.iterations, f"an integer in [1, {MAX_ITERATIONS}]")
+        check(0 <= self.rollout_depth <= MAX_HORIZON, "rollout_depth", self.rollout_depth, f"an integer in [0, {MAX_HORIZON}]")
         if self.time_budget_ms is not None:
             nonnegative("time_budget_ms", self.time_budget_ms)
         if self.horizon is not None:
@@ -122,8 +124,13 @@ class TreePlanner:
     def _search(self, problem: PathProblem, pose: np.ndarray, rng: np.random.Generator):
         params = self.search_params()
         if self.core is Core.compiled and (fast := compiled_search()) is not None:
-            from stmcts.planners.core import supports
+            from stmcts.planners.core import MAX_TREE_BYTES, supports, tree_bytes
 
+            if type(problem) is PathProblem and (need := tree_bytes(problem, params)) > MAX_TREE_BYTES and not _BIG_TREE:
+                _BIG_TREE.append(True)
+                log.info("planner.iterations=%d: the compiled search would reserve %.0f GB for its tree (it grows with the "
+                         "square of the iterations); using the Python search (the same decisions, slower)",
+                         params.iterations, need / 1024**3)
             if supports(problem, params):
                 try:
                     return fast(problem, pose, params, rng)
