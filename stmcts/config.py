@@ -14,9 +14,9 @@ key                group           options shipped (conf/...)
 =================  ==============  =====================================================
 ``planner``        planner         uct, pareto, mpts, greedy, lawnmower, oracle
 ``model``          model           window, transport, spacetime
-``env.current``    env/current     rotating, vortex, double_gyre
+``env.current``    env/current     rotating, vortex, double_gyre, file (NetCDF)
 ``env.field``      env/field       hotspot, two_hotspots, diffusing
-(the world)        scenario        paper, vortex, double_gyre, two_hotspots, diffusing
+(the world)        scenario        paper, vortex, double_gyre, two_hotspots, diffusing, netcdf_example
 =================  ==============  =====================================================
 
 Errors are :class:`ConfigError`: one line naming the key, the bad value and what is allowed.
@@ -144,8 +144,8 @@ class MissionConfig:
 @dataclass
 class GPConfig:
     # Refit (σ_f², l, σ_n²) by maximum likelihood after every action (the paper's reading).
-    # Off by default: measured, it loses the hotspot for every planner (README, "Reading the
-    # paper"); the initial values below are then the model's hyperparameters.
+    # Off by default: measured, it loses the hotspot for every planner (docs/reading-the-paper.md);
+    # the initial values below are then the model's hyperparameters.
     optimize: bool = False
     lengthscale: float = 10.0  # initial l [m]
     signal_var: float = 1.0  # initial σ_f² (normalised units)

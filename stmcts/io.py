@@ -134,7 +134,7 @@ def versions() -> dict[str, str]:
     from importlib.metadata import PackageNotFoundError, version
 
     out = {"python": platform.python_version()}
-    for pkg in ("stmcts", "numpy", "scipy", "pandas", "pyarrow", "hydra-core", "omegaconf"):
+    for pkg in ("stmcts", "numpy", "scipy", "numba", "pandas", "pyarrow", "hydra-core", "omegaconf", "matplotlib"):
         try:
             out[pkg] = version(pkg)
         except PackageNotFoundError:

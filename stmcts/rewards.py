@@ -199,7 +199,7 @@ def compress(gp, centre: np.ndarray, half_width: float = ANCHOR_HALF_WIDTH, tol:
     ill-conditioned, which sets the floor: the explained covariance k(X, D)(K + Σ)^{-1}k(D, X)
     is within about 5e-7 of the prior variance inside the square (at most 2e-6, tested against
     the full conditioning), i.e. within about 1e-4 of the posterior variance. Cost once per
-    decision O(n² r), r = 225 anchors; then O(r²) per primitive instead of O(n²).
+    decision O(n² r), r = 169 anchors (13 × 13 at the defaults); then O(r²) per primitive instead of O(n²).
     """
     h = gp.lengthscale / 3.0
     k = int(np.ceil(half_width / h))

@@ -1,5 +1,5 @@
 # Slurm via Submitit, sized for this workload: one mission is a single-threaded process of about
-# 30 s and ~250 MB (make bench), so one CPU and 1 GB per task, one array task per job.
+# 5 s and ~360 MB (make bench, docs/speed.md), so one CPU and 1 GB per task, one array task per job.
 #   stmcts run -m hydra/launcher=slurm planner=uct,pareto,mpts seed='range(0,1000)' \
 #       hydra.launcher.partition=<yours>
 defaults:
@@ -8,7 +8,8 @@ defaults:
 cpus_per_task: 1
 tasks_per_node: 1
 mem_gb: 1
-# a mission takes ~30 s here; 10 minutes leaves room for slow nodes and a busy file system
+# a mission takes ~5 s here (a long-memory model ~20 s); 10 minutes leaves room for slow nodes,
+# bigger budgets and a busy file system
 timeout_min: 10
 array_parallelism: 256
 submitit_folder: ${hydra.sweep.dir}/.submitit/%j
