@@ -73,7 +73,8 @@ def run(argv: list[str]) -> None:
         _compile_once()
     if p.multirun:
         _no_second_validation()
-    _hydra_main([*cl.flags, *cl.given, *p.pinned])
+    pinned = {o.split("=", 1)[0] for o in p.pinned}  # the folders, resolved once: given twice, the manifest shows both
+    _hydra_main([*cl.flags, *(o for o in cl.given if o.split("=", 1)[0] not in pinned), *p.pinned])
     if p.multirun and p.runs:
         bad = failed_jobs(p)
         if bad:

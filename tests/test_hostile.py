@@ -90,7 +90,11 @@ def test_sigint_at_start_up_is_one_line(tmp_path):
     time.sleep(0.3)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
-    assert "Traceback" not in err and p.returncode in (0, 130), err
+    # 130, or killed by SIGINT (-2 here, 130 in a shell's $?): CPython ends the process with the
+    # signal itself when the interrupt arrived inside some of its own start-up code, even after
+    # stmcts caught it and printed its line (seen 1 time in 12 at 0.3 s)
+    assert "Traceback" not in err and p.returncode in (0, 130, -signal.SIGINT), err
+    assert p.returncode != -signal.SIGINT or err.strip() == "stmcts: error: interrupted", err
 
 
 # ---------------------------------------------------------------------------------------------
