@@ -106,16 +106,36 @@ def test_a_signal_during_the_compile_is_an_interrupt_not_a_failed_compile(monkey
     assert tree._COMPILED == []  # nothing decided: the next run tries again
 
 
-def test_a_budget_too_big_for_the_compiled_tree_runs_the_python_search():
-    """The core reserves its tree for the deepest possible chain, O(iterations²): past
-    MAX_TREE_BYTES (about 3,300 iterations here) it is not used, and the planner's decision is
-    the Python search's (which allocates per node)."""
-    from stmcts.planners.core import MAX_TREE_BYTES, tree_bytes
+def test_a_budget_too_big_for_the_compiled_tree_runs_the_python_search(monkeypatch):
+    """Past MAX_TREE_BYTES of first reservation (about 450,000 iterations here; lowered for the
+    test) the core is not used, and the planner's decision is the Python search's."""
+    from stmcts.planners import core
+    from stmcts.planners.core import tree_bytes
 
     cfg, lib, gp, pose, fc = _decision_state("mpts", 0)
-    small, big = make_planner(cfg, lib, fc, iterations=200), make_planner(cfg, lib, fc, iterations=4000)
+    small, big = make_planner(cfg, lib, fc, iterations=200), make_planner(cfg, lib, fc, iterations=1000)
     problem = big.problem(View(gp, pose, 0, 2))
-    assert tree_bytes(problem, small.search_params()) < MAX_TREE_BYTES < tree_bytes(problem, big.search_params())
+    limit = (tree_bytes(problem, small.search_params()) + tree_bytes(problem, big.search_params())) // 2
+    monkeypatch.setattr(core, "MAX_TREE_BYTES", limit)
     assert supports(problem, small.search_params()) and not supports(problem, big.search_params())
     reference = search(problem, problem.root(pose), big.search_params(), np.random.default_rng(3))
     assert big._search(problem, pose, np.random.default_rng(3)).action == reference.action
+
+
+def test_deep_trees_widen_the_compiled_tree_and_make_the_reference_decisions():
+    """A budget whose tree goes deeper than the DEPTH0 edges first reserved per node: the core
+    widens its buffers as it goes and still makes the Python search's decision, visit counts
+    and means."""
+    from stmcts.planners.core import DEPTH0
+
+    for kind, seed in (("uct", 0), ("uct", 1)):  # UCB1 digs deeper than the Pareto front's uniform pick
+        cfg, lib, gp, pose, fc = _decision_state(kind, seed)
+        planner = make_planner(cfg, lib, fc, iterations=3000, rollout_depth=0)
+        problem = planner.problem(View(gp, pose, 0, 2))
+        params = planner.search_params()
+        a = search(problem, problem.root(pose), params, np.random.default_rng(seed))
+        b = compiled(problem, pose, params, np.random.default_rng(seed))
+        assert a.max_depth > DEPTH0, a.max_depth
+        assert (a.action, a.nodes, a.max_depth) == (b.action, b.nodes, b.max_depth)
+        np.testing.assert_array_equal(a.child_visits, b.child_visits)
+        np.testing.assert_allclose(a.child_means, b.child_means, rtol=1e-10, atol=1e-300)

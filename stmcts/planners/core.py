@@ -31,6 +31,8 @@ import numpy as np
 from numba import njit
 from numba.np.random.random_methods import random_interval  # what Generator.shuffle draws with
 
+DEPTH0 = 4  # edges of conditioning reserved per node at first (trees of the paper's budget are 3-5 deep);
+# widened (doubled) when a tree goes deeper
 # Selection rules and final rules, as small integers.
 UCB1, PARETO_UCB = 0, 1
 FINAL_FRONT, FINAL_MOST_VISITED, FINAL_BEST_MEAN = 0, 1, 2
@@ -520,7 +522,7 @@ def search_core(
     nuntried = np.zeros(N, np.int64)
     has_valid = np.zeros(N, np.bool_)
     poses = np.zeros((NN, 3))
-    Hbuf = np.empty((NN, M, nD + amax))
+    Hbuf = np.empty((NN, M, nD + M * (min(dmax, DEPTH0) + rmax + 2)))  # widened as the tree deepens
     Xbuf = np.empty((NN, M, 2))
     lo_d = np.full((dmax + 2, D), np.inf)
     hi_d = np.full((dmax + 2, D), -np.inf)
@@ -599,6 +601,10 @@ def search_core(
                     nb = _front2(U, nk, keep)
             pick = keep[rng.integers(0, nb)] if nb > 1 else keep[0]
             node = kids[node, pick]
+        # the conditioning rows of the child and of its rollout's states must fit
+        need = nD + M * (depth[node] + rmax + 3)
+        if need > Hbuf.shape[2]:
+            Hbuf = _widen(Hbuf, max(need, nD + 2 * (Hbuf.shape[2] - nD)))
         # 2. expansion
         if nuntried[node] > 0:
             nuntried[node] -= 1
@@ -758,6 +764,14 @@ def search_core(
 
 
 @njit(cache=True)
+def _widen(Hbuf, width):
+    """Hbuf with room for `width` columns per row, the rows kept."""
+    out = np.empty((Hbuf.shape[0], Hbuf.shape[1], width))
+    out[:, :, : Hbuf.shape[2]] = Hbuf
+    return out
+
+
+@njit(cache=True)
 def _extend_block(S, m, noise, VD, q, VA, npath, LD, chain, nc, m_of, Hbuf, nD, slot, Ls, Lsi, B):
     """Hbuf[slot, :m] = the rows this edge adds to L_P^{-1} (PathInformation.extend):
     [−L_s^{-1} V^T L_P^{-1}, L_s^{-1}] with L_s = chol(S + σ²I)."""
@@ -858,14 +872,14 @@ def median_shift_splat(field, velocity, spacing, med, out):
 # ---------------------------------------------------------------------------------------------
 
 
-MAX_TREE_BYTES = 4 * 1024**3  # what the core may reserve for one decision's tree (np.empty: only the pages
-# a tree touches become memory; a larger budget fails to allocate, so the Python search takes over)
+MAX_TREE_BYTES = 4 * 1024**3  # what the core may reserve for one decision's tree at first (np.empty: only
+# the pages a tree touches become memory); past it the Python search takes over
 
 
 def tree_bytes(problem, params) -> int:
-    """The bytes :func:`search_core` reserves for the conditioning blocks of its nodes: sized
-    for the deepest tree the budget allows (a chain of `iterations` edges), so they grow with
-    the square of planner.iterations (17 MB at the paper's 200, 4 GB at 3,200)."""
+    """The bytes :func:`search_core` first reserves for the conditioning blocks of its nodes:
+    DEPTH0 edges deep per node (or the budget's horizon), widened only if a tree goes deeper,
+    so they grow with planner.iterations (2 MB at the paper's 200, 116 MB at 12,800)."""
     from stmcts.planners.search import Backup
 
     M = problem.library.points.shape[1]
@@ -874,14 +888,14 @@ def tree_bytes(problem, params) -> int:
     dmax = N + params.rollout_depth if horizon <= 0 else horizon
     rmax = max(params.rollout_depth, horizon, 1)
     nD = problem.info.root.P.shape[0]
-    return 8 * (N + rmax + 1) * M * (nD + M * (dmax + rmax + 2))
+    return 8 * (N + rmax + 1) * M * (nD + M * (min(dmax, DEPTH0) + rmax + 2))
 
 
 def supports(problem, params) -> bool:
     """Whether the compiled core runs this search: a PathProblem with its own selection rule
     (UCB1 on [ARV], Pareto-UCB on [hotspot, ARV]), no time budget (the core has no clock) and a
-    tree that fits in MAX_TREE_BYTES (:func:`tree_bytes`: about 3,300 iterations with the
-    default primitives and window)."""
+    tree whose first reservation fits in MAX_TREE_BYTES (:func:`tree_bytes`: about 450,000
+    iterations with the default primitives and window)."""
     from stmcts.planners.problem import PathProblem
     from stmcts.planners.search import Selection
 
