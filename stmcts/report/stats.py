@@ -138,5 +138,5 @@ def markdown(table) -> str:
             cells.append("—" if r["planner"] == REFERENCE or not np.isfinite(p) else f"{p:.2g}")
         lines.append("| " + " | ".join(cells) + " |")
     note = ("Values are mean ± half-width of the 95% bootstrap CI across seeds; p: paired Wilcoxon signed-rank "
-            "test against MPTS on shared seeds, Holm-corrected within a group.")
+            "test against MPTS on shared seeds, Holm-corrected over the tests of a group (every planner × every score).")
     return "\n".join(lines) + "\n\n" + note + "\n"
