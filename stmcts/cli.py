@@ -24,7 +24,17 @@ examples:
 """
 
 
+_SIGINTS: list[int] = []  # SIGINTs seen outside a mission (a mission has its own handlers)
+
+
+def _on_sigint(signum, frame) -> None:
+    _SIGINTS.append(signum)
+    raise KeyboardInterrupt
+
+
 def _error(msg: str, code: int = 2) -> "NoReturn":  # noqa: F821
+    if _SIGINTS:  # Ctrl-C landed inside a library, which then failed for it: say what happened
+        _quiet_exit("interrupted", 130)
     print(f"stmcts: error: {msg}", file=sys.stderr)
     raise SystemExit(code)
 
@@ -206,8 +216,12 @@ class _GuardedStdout:
 def main(argv: list[str] | None = None) -> None:
     import os
 
+    import signal
+
     if not isinstance(sys.stdout, _GuardedStdout) and sys.stdout is not None:
         sys.stdout = _GuardedStdout(sys.stdout)
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not when the shell ignores it
+        signal.signal(signal.SIGINT, _on_sigint)
     try:
         _main(argv)
         sys.stdout.flush()
@@ -219,7 +233,13 @@ def main(argv: list[str] | None = None) -> None:
     except KeyboardInterrupt:  # Ctrl-C outside a mission (a mission handles its own): no traceback
         _quiet_exit("interrupted", 130)
     except OSError as e:  # e.g. stdout is a full disk: `stmcts --help > /dev/full`
+        if _SIGINTS:
+            _quiet_exit("interrupted", 130)
         _quiet_exit(f"{e.strerror or e} ({getattr(e, 'filename', None) or 'standard output'})", 1)
+    except Exception:
+        if _SIGINTS:  # a library turned the interrupt into an error of its own
+            _quiet_exit("interrupted", 130)
+        raise
 
 
 def _quiet_exit(msg: str, code: int) -> "NoReturn":  # noqa: F821

@@ -385,3 +385,15 @@ def test_any_manifest_is_a_run_or_a_skip(tmp_path_factory, manifest):
     pd.DataFrame(dict(step=[0], rmse=[1e-4], distance=[3.0])).to_parquet(root / "r" / "metrics.parquet")
     runs, skipped = load_runs([root])
     assert len(runs) + len(skipped) == 1
+
+
+def test_an_error_that_follows_a_sigint_is_reported_as_the_interrupt(monkeypatch, capsys):
+    """Ctrl-C can land inside Hydra or OmegaConf, which then fail with an error of their own
+    (seen: "'NoneType' object has no attribute '_invalidate_flags_cache'", exit 2). Once a SIGINT
+    has been seen, the one line is 'interrupted' and the exit 130."""
+    from stmcts import cli
+
+    monkeypatch.setattr(cli, "_SIGINTS", [signal.SIGINT])
+    with pytest.raises(SystemExit) as e:
+        cli._error("planner=uct: 'NoneType' object has no attribute '_invalidate_flags_cache'")
+    assert e.value.code == 130 and capsys.readouterr().err.strip() == "stmcts: error: interrupted"
