@@ -359,15 +359,7 @@ def plan(cl: CommandLine) -> Plan:
     try:
         with initialize_config_module("stmcts.conf", version_base="1.3"):
             # 1. the sweep: the config's own sweeper params (a preset), then the command line
-            n_given = 1
-            for o in parsed:
-                if o.is_sweep_override():
-                    n = _sweep_length(o)
-                    if n == 0:
-                        raise PreflightError(f"{o.input_line} sweeps no values")
-                    n_given *= n
-                    if n_given > MAX_JOBS:
-                        raise PreflightError(f"the sweep has {n_given:,} jobs or more; at most {MAX_JOBS:,} at once (split it)")
+            _count_jobs(parsed)  # before composing anything: a huge command-line sweep fails at once
             first = [o.input_line if not o.is_sweep_override() else f"{o.get_key_element()}={_first(o)}" for o in parsed]
             base = _compose(compose, cl.config_name, first, parsed)
             multirun = cl.multirun or str(OmegaConf.select(base, "hydra.mode")).endswith("MULTIRUN")
@@ -380,17 +372,11 @@ def plan(cl: CommandLine) -> Plan:
                 for o in parsed:
                     if o.is_sweep_override():
                         raise PreflightError(f"{o.input_line} is a sweep: add -m (--multirun) to run one job per value")
+            _count_jobs(by_key.values())  # the preset's sweep with the command line's
             lists: list[tuple[str, list[str] | None, int]] = []
-            n_jobs = 1
             for key, o in by_key.items():
                 if o.is_sweep_override():
-                    n = _sweep_length(o)
-                    if n == 0:
-                        raise PreflightError(f"{o.input_line} sweeps no values")
-                    n_jobs *= n
-                    if n_jobs > MAX_JOBS:
-                        raise PreflightError(f"the sweep has {n_jobs:,} jobs or more; at most {MAX_JOBS:,} at once (split it)")
-                    lists.append((key, [str(v) for v in o.sweep_string_iterator()], n))
+                    lists.append((key, [str(v) for v in o.sweep_string_iterator()], _sweep_length(o)))
                 else:
                     lists.append((key, [o.get_value_element_as_str()], 1))
             # 2. check: one composition per combination of swept groups, every other value once
@@ -567,6 +553,21 @@ def _check_hydra(cfg) -> None:
         n = OmegaConf.select(cfg, "hydra.launcher.n_jobs")
         if not isinstance(n, int) or isinstance(n, bool) or n == 0:
             raise PreflightError(f"hydra.launcher.n_jobs={n!r} is not allowed: an integer >= 1, or -1 for every core")
+
+
+def _count_jobs(overrides) -> int:
+    """The number of jobs the sweep overrides make; PreflightError for an empty sweep or more
+    than MAX_JOBS (counted without expanding the values)."""
+    n_jobs = 1
+    for o in overrides:
+        if o.is_sweep_override():
+            n = _sweep_length(o)
+            if n == 0:
+                raise PreflightError(f"{o.input_line} sweeps no values")
+            n_jobs *= n
+            if n_jobs > MAX_JOBS:
+                raise PreflightError(f"the sweep has {n_jobs:,} jobs or more; at most {MAX_JOBS:,} at once (split it)")
+    return n_jobs
 
 
 def _check_cluster(cfg) -> None:

@@ -126,12 +126,12 @@ class TreePlanner:
         if self.core is Core.compiled and (fast := compiled_search()) is not None:
             from stmcts.planners.core import MAX_TREE_BYTES, supports, tree_bytes
 
-            if type(problem) is PathProblem and (need := tree_bytes(problem, params)) > MAX_TREE_BYTES and not _BIG_TREE:
-                _BIG_TREE.append(True)
-                log.info("planner.iterations=%d: the compiled search would reserve %.0f GB for its tree (it grows with the "
-                         "square of the iterations); using the Python search (the same decisions, slower)",
-                         params.iterations, need / 1024**3)
-            if supports(problem, params):
+            if not supports(problem, params):
+                if type(problem) is PathProblem and not _BIG_TREE and (need := tree_bytes(problem, params)) > MAX_TREE_BYTES:
+                    _BIG_TREE.append(True)
+                    log.info("planner.iterations=%d: the compiled search would reserve %.1f GB for its tree at first; "
+                             "using the Python search (the same decisions, slower)", params.iterations, need / 1024**3)
+            else:
                 try:
                     return fast(problem, pose, params, rng)
                 except Exception as e:
