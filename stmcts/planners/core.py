@@ -19,8 +19,8 @@ Layout of the tree (node 0 is the root, one node per iteration):
   Hbuf[i, :m_i, :nD + a_i] and its points Xbuf[i, :m_i]; the full conditioning is read by
   walking up the tree.
 
-The compile takes about 20 s once (19 s in the benchmark) and is cached on disk (Numba's ``cache=True``); later imports
-load it in well under a second.
+The compile takes about 13 s once (see the module's first comment for what it cost before) and
+is cached on disk (Numba's ``cache=True``); later imports load it in well under a second.
 """
 
 from __future__ import annotations
@@ -37,13 +37,21 @@ DEPTH0 = 4  # edges of conditioning reserved per node at first (trees of the pap
 UCB1, PARETO_UCB = 0, 1
 FINAL_FRONT, FINAL_MOST_VISITED, FINAL_BEST_MEAN = 0, 1, 2
 NAN = np.nan
+# Every function of the core: cached on disk; divisions without Python's zero-division checks
+# (no denominator here can be zero); the helpers without the wrappers that would make them
+# callable from Python. For the compile's sake (19 -> 13 s) the core also copies with loops
+# rather than slice assignments (each kind of which compiles Numba's broadcasting, ~2 s), and
+# starts counters that it passes on as np.int64(0), not 0 (a literal argument compiles the
+# callee a second time).
+_jit = njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
+_entry = njit(cache=True, error_model="numpy", no_cfunc_wrapper=True)
 
 
-@njit(cache=True)
-def _shuffle(rng, a):
-    """In place, as ``rng.shuffle(a)`` does for a 1-D array (NumPy's and Numba's Fisher–Yates
+@_jit
+def _shuffle(rng, a, n):
+    """In place, as ``rng.shuffle(a[:n])`` does for a 1-D array (NumPy's and Numba's Fisher–Yates
     with the same draws), without compiling Numba's n-dimensional shuffle (13 s)."""
-    for i in range(a.size - 1, 0, -1):
+    for i in range(n - 1, 0, -1):
         j = np.int64(random_interval(rng.bit_generator, i))
         if i != j:
             t = a[i]
@@ -56,7 +64,7 @@ def _shuffle(rng, a):
 # ---------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@_jit
 def _place(local, count, pose, out):
     """World points of one primitive (local (M, 2) robot frame, first `count`) at pose -> out."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
@@ -66,7 +74,7 @@ def _place(local, count, pose, out):
         out[j, 1] = x * s + y * c + pose[1]
 
 
-@njit(cache=True)
+@_jit
 def _end_pose(ends, k, pose, out):
     x, y, th = pose[0], pose[1], pose[2]
     dx, dy, dth = ends[k, 0], ends[k, 1], ends[k, 2]
@@ -77,7 +85,18 @@ def _end_pose(ends, k, pose, out):
     out[2] = h
 
 
-@njit(cache=True)
+@_jit
+def _nonzero(valid, out):
+    """The indices of valid's True entries into out (np.flatnonzero); returns their count."""
+    n = 0
+    for k in range(valid.size):
+        if valid[k]:
+            out[n] = k
+            n += 1
+    return n
+
+
+@_jit
 def _valid(local, counts, pose, lo, hi, reach, out, scratch):
     """Validity (K,) of every primitive at pose; True for all when pose is reach from the edges."""
     K = counts.shape[0]
@@ -97,7 +116,7 @@ def _valid(local, counts, pose, lo, hi, reach, out, scratch):
     return False
 
 
-@njit(cache=True)
+@_jit
 def _hotspot_mean(table, lo, spacing, n, X, m):
     """Mean over points X[:m] of the tabulated bilinear interpolant (stmcts.world.grid.Bilinear)."""
     total = 0.0
@@ -114,7 +133,7 @@ def _hotspot_mean(table, lo, spacing, n, X, m):
     return total / m
 
 
-@njit(cache=True)
+@_jit
 def _kernel(A, na, B, nb, inv2l2, sf2, out):
     """out[:na, :nb] = σ_f² exp(−|A_i − B_j|² / 2l²)."""
     for i in range(na):
@@ -129,7 +148,7 @@ def _kernel(A, na, B, nb, inv2l2, sf2, out):
 # ---------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@_jit
 def _cholesky(B, m, L):
     """Lower Cholesky factor of B[:m, :m] into L; escalating jitter as robust_cholesky does."""
     scale = 0.0
@@ -160,7 +179,7 @@ def _cholesky(B, m, L):
     return False
 
 
-@njit(cache=True)
+@_jit
 def _cho_solve(L, m, S, ncols, out):
     """out[:m, :ncols] = (L L^T)^{-1} S[:m, :ncols]."""
     for c in range(ncols):
@@ -176,7 +195,7 @@ def _cho_solve(L, m, S, ncols, out):
             out[i, c] = s / L[i, i]
 
 
-@njit(cache=True)
+@_jit
 def _tri_inv(L, m, out):
     """out[:m, :m] = L^{-1} for lower-triangular L."""
     for j in range(m):
@@ -190,7 +209,7 @@ def _tri_inv(L, m, out):
             out[i, j] = s / L[i, i]
 
 
-@njit(cache=True)
+@_jit
 def _arv_of(S, m, noise, out_scale, Lw, Xw):
     """tr(S B^{-1} S)/m · out_scale with B = S + σ² I (Eq. 4), ≥ 0."""
     B = np.empty((m, m))
@@ -212,7 +231,7 @@ def _arv_of(S, m, noise, out_scale, Lw, Xw):
 # ---------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@_jit
 def _chain(node, parent, cnode, out):
     """Nodes whose edge blocks make up node's conditioning, root side first; returns their count."""
     d = 0
@@ -226,18 +245,21 @@ def _chain(node, parent, cnode, out):
     return d
 
 
-@njit(cache=True)
+@_jit
 def _project(cond_nodes, nc, m_of, Hbuf, Xbuf, LD, Pd, X, m, inv2l2, sf2, Kd, Pp, Kp, VD, VA):
     """V = L_P^{-1} K(P, X) for the conditioning chain: data rows VD[:q, :m] and path rows
     VA[:a, :m]; returns a (the number of path points)."""
     nD = Pd.shape[0]
     Km = np.empty((nD, m))
     _kernel(Pd, nD, X, m, inv2l2, sf2, Km)
-    VD[:, :m] = LD @ Km
+    Vm = LD @ Km
+    for r in range(Vm.shape[0]):
+        for c in range(m):
+            VD[r, c] = Vm[r, c]
     for i in range(nD):
         for c in range(m):
             Kd[i, c] = Km[i, c]
-    a = 0
+    a = np.int64(0)
     for b in range(nc):
         u = cond_nodes[b]
         mu = m_of[u]
@@ -266,7 +288,7 @@ def _project(cond_nodes, nc, m_of, Hbuf, Xbuf, LD, Pd, X, m, inv2l2, sf2, Kd, Pp
     return a
 
 
-@njit(cache=True)
+@_jit
 def _posterior_block(blocks, k, m, VD, q, VA, a, S):
     """S = K(X, X) − VD^T VD − VA^T VA for primitive k's m points (Eq. 2)."""
     for i in range(m):
@@ -284,7 +306,7 @@ def _posterior_block(blocks, k, m, VD, q, VA, a, S):
 # ---------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@_jit
 def _snap(U, n, D, tol, out):
     """stmcts.pareto.snap_ties for n rows of U (n, D) into out."""
     for d in range(D):
@@ -314,7 +336,7 @@ def _snap(U, n, D, tol, out):
             out[i, d] = start
 
 
-@njit(cache=True)
+@_jit
 def _front2(U, n, keep):
     """Sorted indices of the non-dominated rows of U (n, 2), ties all kept (pareto._sweep_2d);
     NaN rows dropped. Returns the count written into keep."""
@@ -358,7 +380,7 @@ def _front2(U, n, keep):
     return nk
 
 
-@njit(cache=True)
+@_jit
 def _top(u, n, tol, keep):
     top = -np.inf
     for i in range(n):
@@ -372,7 +394,7 @@ def _top(u, n, tol, keep):
     return nk
 
 
-@njit(cache=True)
+@_jit
 def _spans(lo, hi, edges, depth, D, tol, floor, out_lo, out_span):
     for i in range(D):
         l, h = lo[depth, i], hi[depth, i]
@@ -385,7 +407,7 @@ def _spans(lo, hi, edges, depth, D, tol, floor, out_lo, out_span):
         out_span[i] = s
 
 
-@njit(cache=True)
+@_jit
 def _scaled_means(kids, nk, returns, visits, D, lo_d, span, out):
     for t in range(nk):
         c = kids[t]
@@ -400,28 +422,29 @@ def _scaled_means(kids, nk, returns, visits, D, lo_d, span, out):
 # ---------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@_jit
 def _rollout(rng, node, rd, D, G, N, poses, parent, cnode, m_of, local, counts, lo, hi, reach, def_box, box, Hbuf, Xbuf, LD, Pd, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale, table, tlo, tspacing, tn, ends, work):
     """`rd` random valid primitives from node, their rewards added into G (PathProblem.rollout,
     the same draws); returns whether a point fell outside the anchors' box."""
-    valid, place_scratch, X2, chain, Kd, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose = work
+    valid, acts, place_scratch, X2, chain, Kd, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose = work
     q = LD.shape[0]
     nD = Pd.shape[0]
     outside = False
     cur = N  # scratch slot for the rollout's states
-    poses[cur, :] = poses[node]
+    for i in range(3):
+        poses[cur, i] = poses[node, i]
     parent[cur] = node
     cnode[cur] = cnode[node]
     m_of[cur] = 0
     state_cond = cur  # the conditioning chain of the rollout state: via cnode
     b = -1
-    mb = 0
+    mb = np.int64(0)
     for j in range(rd):
         _valid(local, counts, poses[cur], lo, hi, reach, valid, place_scratch)
-        acts = np.flatnonzero(valid)
-        if acts.size == 0:
+        na = _nonzero(valid, acts)
+        if na == 0:
             break
-        a = acts[rng.integers(0, acts.size)]
+        a = acts[rng.integers(0, na)]
         m = counts[a]
         _place(local[a], m, poses[cur], X2)
         if def_box:
@@ -471,7 +494,8 @@ def _rollout(rng, node, rd, D, G, N, poses, parent, cnode, m_of, local, counts, 
         if j + 1 < rd:
             _end_pose(ends, a, poses[cur], next_pose)
             nxt = cur + 1
-            poses[nxt, :] = next_pose
+            for i in range(3):
+                poses[nxt, i] = next_pose[i]
             parent[nxt] = state_cond
             if condition_on_path and j + 2 < rd:  # the next step is not the last: extend
                 _extend_block(S, m, noise, VD, q, VA, npath, LD, chain, nc, m_of, Hbuf, nD, nxt, Ls, Lsi, B)
@@ -489,7 +513,7 @@ def _rollout(rng, node, rd, D, G, N, poses, parent, cnode, m_of, local, counts, 
     return outside
 
 
-@njit(cache=True)
+@_entry
 def search_core(
     rng, pose0, iterations, rollout_depth, selection, final, exploration, horizon, tol, floor,
     local, counts, ends, reach, lo, hi, box,
@@ -529,6 +553,7 @@ def search_core(
     edges = np.zeros(dmax + 2, np.int64)
     # work arrays
     valid = np.zeros(K, np.bool_)
+    acts = np.empty(K, np.int64)
     place_scratch = np.empty((M, 2))
     X = np.empty((M, 2))
     X2 = np.empty((M, 2))
@@ -562,16 +587,17 @@ def search_core(
     def_box = box[2] > 0.0
 
     # root
-    poses[0, :] = pose0
+    for i in range(3):
+        poses[0, i] = pose0[i]
     _valid(local, counts, pose0, lo, hi, reach, valid, place_scratch)
-    acts = np.flatnonzero(valid)
-    has_valid[0] = acts.size > 0 and horizon != 0
+    na = _nonzero(valid, acts)
+    has_valid[0] = na > 0 and horizon != 0
     if horizon != 0:
-        perm = acts.copy()
-        _shuffle(rng, perm)  # = rng.permutation(acts)
-        nuntried[0] = perm.size
-        untried[0, : perm.size] = perm
-    n_nodes = 1
+        _shuffle(rng, acts, na)  # = rng.permutation(acts)
+        nuntried[0] = na
+        for t in range(na):
+            untried[0, t] = acts[t]
+    n_nodes = np.int64(1)
     done = 0
     max_depth = 0
 
@@ -630,7 +656,8 @@ def search_core(
             else:
                 edge[child, 0] = arv
             _end_pose(ends, a, poses[node], next_pose)
-            poses[child, :] = next_pose
+            for i in range(3):
+                poses[child, i] = next_pose[i]
             # the child's conditioning: the parent's plus this edge's block (extend)
             if condition_on_path:
                 _extend_block(S, m, noise, VD, q, VA, npath, LD, chain, nc, m_of, Hbuf, nD, child, Ls, Lsi, B)
@@ -651,13 +678,13 @@ def search_core(
             nkids[node] = nk + 1
             leaf = horizon > 0 and depth[child] >= horizon
             _valid(local, counts, next_pose, lo, hi, reach, valid, place_scratch)
-            acts = np.flatnonzero(valid)
-            has_valid[child] = acts.size > 0 and not leaf
+            na = _nonzero(valid, acts)
+            has_valid[child] = na > 0 and not leaf
             if not leaf:
-                perm = acts.copy()
-                _shuffle(rng, perm)
-                nuntried[child] = perm.size
-                untried[child, : perm.size] = perm
+                _shuffle(rng, acts, na)
+                nuntried[child] = na
+                for t in range(na):
+                    untried[child, t] = acts[t]
             node = child
         if depth[node] > max_depth:
             max_depth = depth[node]
@@ -666,7 +693,7 @@ def search_core(
         for i in range(D):
             G[i] = 0.0
         if rd > 0:
-            work = (valid, place_scratch, X2, chain, Kd, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose)
+            work = (valid, acts, place_scratch, X2, chain, Kd, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose)
             if _rollout(rng, node, rd, D, G, N, poses, parent, cnode, m_of, local, counts, lo, hi, reach, def_box, box,
                         Hbuf, Xbuf, LD, Pd, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale,
                         table, tlo, tspacing, tn, ends, work):
@@ -710,7 +737,7 @@ def search_core(
     for i in range(D):
         if floor[i] != 0.0:
             any_floor = True
-    _spans(lo_d, hi_d, edges, 1, D, tol, floor, lo_tmp, span_tmp)
+    _spans(lo_d, hi_d, edges, np.int64(1), D, tol, floor, lo_tmp, span_tmp)
     _scaled_means(kids[0], nk, returns, visits, D, lo_tmp, span_tmp, U)
     raw = np.empty((nk, D))
     for t in range(nk):
@@ -763,15 +790,19 @@ def search_core(
     return action[kids[0, pick]], nf, n_nodes, max_depth, child_means, child_visits, child_rewards, outside
 
 
-@njit(cache=True)
+@_jit
 def _widen(Hbuf, width):
     """Hbuf with room for `width` columns per row, the rows kept."""
-    out = np.empty((Hbuf.shape[0], Hbuf.shape[1], width))
-    out[:, :, : Hbuf.shape[2]] = Hbuf
+    n, m, w = Hbuf.shape
+    out = np.empty((n, m, width))
+    for i in range(n):
+        for j in range(m):
+            for c in range(w):
+                out[i, j, c] = Hbuf[i, j, c]
     return out
 
 
-@njit(cache=True)
+@_jit
 def _extend_block(S, m, noise, VD, q, VA, npath, LD, chain, nc, m_of, Hbuf, nD, slot, Ls, Lsi, B):
     """Hbuf[slot, :m] = the rows this edge adds to L_P^{-1} (PathInformation.extend):
     [−L_s^{-1} V^T L_P^{-1}, L_s^{-1}] with L_s = chol(S + σ²I)."""
@@ -784,7 +815,14 @@ def _extend_block(S, m, noise, VD, q, VA, npath, LD, chain, nc, m_of, Hbuf, nD, 
     width = nD + npath
     VtL = np.zeros((m, width))
     # data columns: VD^T LD
-    VtL[:, :nD] = np.ascontiguousarray(VD[:, :m].T) @ LD
+    VDt = np.empty((m, q))
+    for i in range(m):
+        for r in range(q):
+            VDt[i, r] = VD[r, i]
+    VtLD = VDt @ LD
+    for i in range(m):
+        for c in range(nD):
+            VtL[i, c] = VtLD[i, c]
     # VA^T H, block by block of the chain
     row = 0
     for b in range(nc):
@@ -815,7 +853,7 @@ def _extend_block(S, m, noise, VD, q, VA, npath, LD, chain, nc, m_of, Hbuf, nD, 
 # ---------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@_entry
 def median_shift_splat(field, velocity, spacing, med, out):
     """The splatting of stmcts.predictor.median_shift_reference, in its order of operations: the
     cells above the median (row-major, as np.nonzero gives them) moved by the velocity and
@@ -831,8 +869,9 @@ def median_shift_splat(field, velocity, spacing, med, out):
     for p in range(4):
         di = p % 2
         dj = p // 2
-        ta[:] = 0.0
-        tw[:] = 0.0
+        for f in range(size):
+            ta[f] = 0.0
+            tw[f] = 0.0
         for iy in range(ny):
             for ix in range(nx):
                 val = field[iy, ix]
