@@ -12,6 +12,7 @@ one Schur complement gives its ARV from the previous primitive's factors.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import solve_triangular
@@ -126,6 +127,18 @@ class PathInformation:
                 return
         self.root = Conditioning(gp.X_, gp.inverse_factor(), np.zeros((0, gp.n)))  # shared, never written to
 
+    def lattice_axes(self) -> np.ndarray:
+        """(2, n) the axes of the anchors' lattice when the data are compressed (the anchors are
+        their grid, x fastest: P[j n + i] = (axes[0, i], axes[1, j])), else (2, 0): what the
+        compiled search's separable kernel takes."""
+        if self.box is None:
+            return np.zeros((2, 0))
+        P = self.root.P
+        n = int(round(np.sqrt(P.shape[0])))
+        axes = np.array([P[:n, 0], P[::n, 1]])
+        assert n * n == P.shape[0] and np.array_equal(P, np.column_stack([np.tile(axes[0], n), np.repeat(axes[1], n)]))
+        return axes
+
     def _check_box(self, X: np.ndarray) -> None:
         if self.box is not None:
             x, y, h = self.box
@@ -185,35 +198,74 @@ class PathInformation:
         return self._arv(S, S + self.noise_eye[:m, :m])
 
 
-def compress(gp, centre: np.ndarray, half_width: float = ANCHOR_HALF_WIDTH, tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
-    """The data part of the ARV conditioning, compressed onto anchors: (Z (r, 2), R (q, r)) with
+#: The largest error the rank truncation of the compressed data may add to the explained
+#: covariance k(x, D)(K + Σ)^{-1}k(D, x), in units of σ_f², at any check point of the square.
+RANK_TOL = 1e-9
+
+
+@lru_cache(maxsize=16)
+def _anchor_lattice(lengthscale: float, signal_var: float, half_width: float) -> tuple[np.ndarray, ...]:
+    """What :func:`compress` needs that depends on the hyperparameters only, relative to the
+    centre: the anchors' offsets O (r, 2) on a lattice of spacing l/3, K_ZZ^+ (r, r), the kernel
+    k(O, C) (r, g) to the check points C, a lattice of spacing l/4 over the square, and its Gram
+    matrix k(O, C) k(C, O) (r, r)."""
+    h = lengthscale / 3.0
+    k = int(np.ceil(half_width / h))
+    offsets = h * np.arange(-k, k + 1)
+    gx, gy = np.meshgrid(offsets, offsets)
+    O = np.column_stack([gx.ravel(), gy.ravel()])
+    Kzz = se_kernel(O, O, lengthscale, signal_var)
+    lam, U = np.linalg.eigh(Kzz)
+    keep = lam > 1e-9 * lam[-1]
+    Kzz_pinv = (U[:, keep] / lam[keep]) @ U[:, keep].T
+    c = np.linspace(-half_width, half_width, int(np.ceil(2 * half_width / (lengthscale / 4.0))) + 1)
+    cx, cy = np.meshgrid(c, c)
+    Kzc = se_kernel(O, np.column_stack([cx.ravel(), cy.ravel()]), lengthscale, signal_var)
+    gram = Kzc @ Kzc.T
+    for a in (O, Kzz_pinv, Kzc, gram):
+        a.setflags(write=False)
+    return O, Kzz_pinv, Kzc, gram
+
+
+def compress(gp, centre: np.ndarray, half_width: float = ANCHOR_HALF_WIDTH, rank_tol: float = RANK_TOL) -> tuple[np.ndarray, np.ndarray]:
+    """The data part of the ARV conditioning, compressed onto anchors: (Z (r, 2), R (p, r)) with
 
         (R k(Z, X))^T (R k(Z, X)) ≈ (F k(D, X))^T (F k(D, X)) = k(X, D) (K + Σ)^{-1} k(D, X)
 
     for every X in the square `centre` ± half_width (F = gp.inverse_factor(), F^T F = (K + Σ)^{-1}).
 
     Z is a lattice of spacing l/3 over the square; k(D, x) ≈ k(D, Z) K_ZZ^+ k(Z, x) (the kernel
-    interpolated from the anchors, Nyström; K_ZZ^+ keeps the eigenvalues above `tol` of the
+    interpolated from the anchors, Nyström; K_ZZ^+ keeps the eigenvalues above 1e-9 of the
     largest), so the data enter only through the r × r matrix C = K_ZZ^+ (F K_DZ)^T (F K_DZ) K_ZZ^+
-    = R^T R (R from the QR of F K_DZ K_ZZ^+). Interpolating a Gaussian from Gaussians is
+    = R_0^T R_0 (R_0 from the QR of F K_DZ K_ZZ^+). Interpolating a Gaussian from Gaussians is
     ill-conditioned, which sets the floor: the explained covariance k(X, D)(K + Σ)^{-1}k(D, X)
     is within about 5e-7 of the prior variance inside the square (at most 2e-6, tested against
-    the full conditioning), i.e. within about 1e-4 of the posterior variance. Cost once per
-    decision O(n² r), r = 169 anchors (13 × 13 at the defaults); then O(r²) per primitive instead of O(n²).
+    the full conditioning), i.e. within about 1e-4 of the posterior variance.
+
+    Then the rank: of R_0's rows, only a few dozen directions matter inside the square. With E =
+    R_0 k(Z, C) at check points C (a lattice of spacing l/8 over the square) and U the
+    eigenvectors of E E^T, largest first, R = U_p^T R_0 keeps the fewest p for which the
+    explained covariance loses at most `rank_tol`/4 σ_f² at every check point (its loss at x is
+    |(I − U_p U_p^T) R_0 k(Z, x)|²), so that between the checks it stays within `rank_tol`
+    (tested at random points). Samples along a robot's track keep about half of the 169 rows or
+    fewer; samples that cover the whole square keep all of them. The search's cost per
+    primitive is O(p r) instead of O(r²). Cost once per decision O(n² r), r = 169 anchors
+    (13 × 13 at the defaults).
     """
-    h = gp.lengthscale / 3.0
-    k = int(np.ceil(half_width / h))
-    offsets = h * np.arange(-k, k + 1)
-    gx, gy = np.meshgrid(centre[0] + offsets, centre[1] + offsets)
-    Z = np.column_stack([gx.ravel(), gy.ravel()])
+    O, Kzz_pinv, Kzc, gram = _anchor_lattice(float(gp.lengthscale), float(gp.signal_var), float(half_width))
+    Z = np.column_stack([centre[0] + O[:, 0], centre[1] + O[:, 1]])
     W = gp.inverse_factor() @ se_kernel(gp.X_, Z, gp.lengthscale, gp.signal_var)  # (n, r)
-    Kzz = se_kernel(Z, Z, gp.lengthscale, gp.signal_var)
-    lam, U = np.linalg.eigh(Kzz)
-    keep = lam > tol * lam[-1]
-    Kzz_pinv = (U[:, keep] / lam[keep]) @ U[:, keep].T
     M = W @ Kzz_pinv  # (n, r): F K_DZ K_ZZ^+
-    R = np.linalg.qr(M, mode="r")  # M^T M = R^T R, (min(n, r), r)
-    return Z, R
+    R0 = np.linalg.qr(M, mode="r")  # M^T M = R0^T R0, (min(n, r), r)
+    _, U = np.linalg.eigh(R0 @ gram @ R0.T)  # of E E^T, E = R0 k(Z, C)
+    U = U[:, ::-1]  # largest first
+    UR = U.T @ R0
+    coef = UR @ Kzc  # E's coordinates
+    # loss[p] at each check point: the squared coordinates beyond the first p
+    tail = np.cumsum((coef * coef)[::-1], axis=0)[::-1]  # tail[i] = Σ_{j ≥ i}
+    loss = np.append(tail.max(axis=1), 0.0)
+    p = int(np.argmax(loss <= rank_tol * gp.signal_var / 4))  # a margin for the points between the checks
+    return Z, UR[:p]
 
 
 def spd_cholesky(B: np.ndarray) -> np.ndarray:

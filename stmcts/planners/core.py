@@ -16,7 +16,7 @@ Layout of the tree (node 0 is the root, one node per iteration):
 * the robot's pose per node (N, 3);
 * the ARV conditioning of a node is the data's (shared) plus one block of rows per edge on its
   path (Conditioning in :mod:`stmcts.rewards`): node i stores only its own edge's block,
-  Hbuf[i, :m_i, :nD + a_i] and its points Xbuf[i, :m_i]; the full conditioning is read by
+  Hbuf[i, :m_i, :q + a_i] (q data rows' columns, :func:`_extend_block`) and its points Xbuf[i, :m_i]; the full conditioning is read by
   walking up the tree.
 
 The compile takes about 13 s once (see the module's first comment for what it cost before) and
@@ -246,19 +246,41 @@ def _chain(node, parent, cnode, out):
 
 
 @_jit
-def _project(cond_nodes, nc, m_of, Hbuf, Xbuf, LD, Pd, X, m, inv2l2, sf2, Kd, Pp, Kp, VD, VA):
-    """V = L_P^{-1} K(P, X) for the conditioning chain: data rows VD[:q, :m] and path rows
-    VA[:a, :m]; returns a (the number of path points)."""
+def _data_kernel(Pd, axes, X, m, inv2l2, sf2, out):
+    """out[:nD, :m] = k(Pd, X); for anchors on a lattice (axes (2, n): Pd[j n + i] = (axes[0, i],
+    axes[1, j]), the compressed data) by the kernel's separability, 2n exponentials a point
+    instead of n² (the product of two exponentials: equal to the direct form to rounding)."""
+    n = axes.shape[1]
+    if n == 0:
+        _kernel(Pd, Pd.shape[0], X, m, inv2l2, sf2, out)
+        return
+    ex = np.empty((n, m))
+    ey = np.empty((n, m))
+    for i in range(n):
+        for c in range(m):
+            dx = axes[0, i] - X[c, 0]
+            dy = axes[1, i] - X[c, 1]
+            ex[i, c] = math.exp(-(dx * dx) * inv2l2)
+            ey[i, c] = sf2 * math.exp(-(dy * dy) * inv2l2)
+    for j in range(n):
+        for i in range(n):
+            for c in range(m):
+                out[j * n + i, c] = ey[j, c] * ex[i, c]
+
+
+@_jit
+def _project(cond_nodes, nc, m_of, Hbuf, Xbuf, LD, Pd, axes, X, m, inv2l2, sf2, Pp, Kp, VD, VA):
+    """V = L_P^{-1} K(P, X) for the conditioning chain: data rows VD[:q, :m] = L_D^{-1} K(D, X)
+    and path rows VA[:a, :m] = G VD + H_A K(A, X) (the blocks' layout: :func:`_extend_block`);
+    returns a (the number of path points)."""
     nD = Pd.shape[0]
+    q = LD.shape[0]
     Km = np.empty((nD, m))
-    _kernel(Pd, nD, X, m, inv2l2, sf2, Km)
+    _data_kernel(Pd, axes, X, m, inv2l2, sf2, Km)
     Vm = LD @ Km
-    for r in range(Vm.shape[0]):
+    for r in range(q):
         for c in range(m):
             VD[r, c] = Vm[r, c]
-    for i in range(nD):
-        for c in range(m):
-            Kd[i, c] = Km[i, c]
     a = np.int64(0)
     for b in range(nc):
         u = cond_nodes[b]
@@ -276,29 +298,41 @@ def _project(cond_nodes, nc, m_of, Hbuf, Xbuf, LD, Pd, X, m, inv2l2, sf2, Kd, Pp
         mu = m_of[u]
         cols = row + mu  # path columns of this block
         Hb = Hbuf[u]
-        for i in range(mu):
+        for i in range(mu):  # VA[row + i, c] = Σ_k Hb[i, k] VD[k, c] + Σ_k Hb[i, q + k] Kp[k, c], k in order
+            acc = VA[row + i]
             for c in range(m):
-                s = 0.0
-                for k in range(nD):
-                    s += Hb[i, k] * Kd[k, c]
-                for k in range(cols):
-                    s += Hb[i, nD + k] * Kp[k, c]
-                VA[row + i, c] = s
+                acc[c] = 0.0
+            for k in range(q):
+                h = Hb[i, k]
+                for c in range(m):
+                    acc[c] += h * VD[k, c]
+            for k in range(cols):
+                h = Hb[i, q + k]
+                for c in range(m):
+                    acc[c] += h * Kp[k, c]
         row += mu
     return a
 
 
 @_jit
 def _posterior_block(blocks, k, m, VD, q, VA, a, S):
-    """S = K(X, X) − VD^T VD − VA^T VA for primitive k's m points (Eq. 2)."""
+    """S = K(X, X) − VD^T VD − VA^T VA for primitive k's m points (Eq. 2): each entry from
+    K(X, X)'s, minus the rows' products in row order."""
     for i in range(m):
         for j in range(m):
-            s = blocks[k, i, j]
-            for r in range(q):
-                s -= VD[r, i] * VD[r, j]
-            for r in range(a):
-                s -= VA[r, i] * VA[r, j]
-            S[i, j] = s
+            S[i, j] = blocks[k, i, j]
+    _minus_gram(VD, VD, q, m, m, S)
+    _minus_gram(VA, VA, a, m, m, S)
+
+
+@_jit
+def _minus_gram(U, V, rows, mu, mv, out):
+    """out[:mu, :mv] −= U[:rows, :mu]^T V[:rows, :mv], row by row (rows of U and V contiguous)."""
+    for r in range(rows):
+        for i in range(mu):
+            u = U[r, i]
+            for j in range(mv):
+                out[i, j] -= u * V[r, j]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -423,12 +457,11 @@ def _scaled_means(kids, nk, returns, visits, D, lo_d, span, out):
 
 
 @_jit
-def _rollout(rng, node, rd, D, G, N, poses, parent, cnode, m_of, local, counts, lo, hi, reach, def_box, box, Hbuf, Xbuf, LD, Pd, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale, table, tlo, tspacing, tn, ends, work):
+def _rollout(rng, node, rd, D, G, N, poses, parent, cnode, m_of, local, counts, lo, hi, reach, def_box, box, Hbuf, Xbuf, LD, Pd, axes, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale, table, tlo, tspacing, tn, ends, work):
     """`rd` random valid primitives from node, their rewards added into G (PathProblem.rollout,
     the same draws); returns whether a point fell outside the anchors' box."""
-    valid, acts, place_scratch, X2, chain, Kd, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose = work
+    valid, acts, place_scratch, X2, chain, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose = work
     q = LD.shape[0]
-    nD = Pd.shape[0]
     outside = False
     cur = N  # scratch slot for the rollout's states
     for i in range(3):
@@ -452,17 +485,14 @@ def _rollout(rng, node, rd, D, G, N, poses, parent, cnode, m_of, local, counts, 
                 if abs(X2[jj, 0] - box[0]) > box[2] or abs(X2[jj, 1] - box[1]) > box[2]:
                     outside = True
         nc = _chain(state_cond, parent, cnode, chain)
-        npath = _project(chain, nc, m_of, Hbuf, Xbuf, LD, Pd, X2, m, inv2l2, sf2, Kd, Pp, Kp, VD, VA)
+        npath = _project(chain, nc, m_of, Hbuf, Xbuf, LD, Pd, axes, X2, m, inv2l2, sf2, Pp, Kp, VD, VA)
         if j > 0 and j + 1 == rd and condition_on_path:  # after b, by one Schur complement
             _posterior_block(blocks, a, m, VD, q, VA, npath, S)
             for ii in range(mb):
                 for cc in range(m):
-                    s = pairs[b, ii, a, cc]
-                    for rr in range(q):
-                        s -= VDb[rr, ii] * VD[rr, cc]
-                    for rr in range(npath):
-                        s -= VAb[rr, ii] * VA[rr, cc]
-                    C[ii, cc] = s
+                    C[ii, cc] = pairs[b, ii, a, cc]
+            _minus_gram(VDb, VD, q, mb, m, C)
+            _minus_gram(VAb, VA, npath, mb, m, C)
             _cholesky(Bb, mb, Lw)
             _cho_solve(Lw, mb, C, m, Xw)  # B_b^{-1} C
             for ii in range(m):
@@ -498,7 +528,7 @@ def _rollout(rng, node, rd, D, G, N, poses, parent, cnode, m_of, local, counts, 
                 poses[nxt, i] = next_pose[i]
             parent[nxt] = state_cond
             if condition_on_path and j + 2 < rd:  # the next step is not the last: extend
-                _extend_block(S, m, noise, VD, q, VA, npath, LD, chain, nc, m_of, Hbuf, nD, nxt, Ls, Lsi, B)
+                _extend_block(S, m, noise, VD, q, VA, npath, chain, nc, m_of, Hbuf, nxt, Ls, Lsi, B)
                 for jj in range(m):
                     Xbuf[nxt, jj, 0] = X2[jj, 0]
                     Xbuf[nxt, jj, 1] = X2[jj, 1]
@@ -517,7 +547,7 @@ def _rollout(rng, node, rd, D, G, N, poses, parent, cnode, m_of, local, counts, 
 def search_core(
     rng, pose0, iterations, rollout_depth, selection, final, exploration, horizon, tol, floor,
     local, counts, ends, reach, lo, hi, box,
-    LD, Pd, blocks, pairs, noise, out_scale, inv2l2, sf2, condition_on_path,
+    LD, Pd, axes, blocks, pairs, noise, out_scale, inv2l2, sf2, condition_on_path,
     table, tlo, tspacing, tn, D,
 ):
     """One decision; returns (action, front_size, nodes, max_depth, child means (K, D), visits
@@ -526,7 +556,6 @@ def search_core(
     K = counts.shape[0]
     M = local.shape[1]
     N = iterations + 1
-    nD = Pd.shape[0]
     q = LD.shape[0]
     dmax = iterations + 1 + rollout_depth if horizon <= 0 else horizon
     rmax = max(rollout_depth, horizon, 1)  # the longest rollout
@@ -546,7 +575,7 @@ def search_core(
     nuntried = np.zeros(N, np.int64)
     has_valid = np.zeros(N, np.bool_)
     poses = np.zeros((NN, 3))
-    Hbuf = np.empty((NN, M, nD + M * (min(dmax, DEPTH0) + rmax + 2)))  # widened as the tree deepens
+    Hbuf = np.empty((NN, M, q + M * (min(dmax, DEPTH0) + rmax + 2)))  # widened as the tree deepens
     Xbuf = np.empty((NN, M, 2))
     lo_d = np.full((dmax + 2, D), np.inf)
     hi_d = np.full((dmax + 2, D), -np.inf)
@@ -557,7 +586,6 @@ def search_core(
     place_scratch = np.empty((M, 2))
     X = np.empty((M, 2))
     X2 = np.empty((M, 2))
-    Kd = np.empty((nD, M))
     Pp = np.empty((amax, 2))
     Kp = np.empty((amax, M))
     VD = np.empty((q, M))
@@ -628,9 +656,9 @@ def search_core(
             pick = keep[rng.integers(0, nb)] if nb > 1 else keep[0]
             node = kids[node, pick]
         # the conditioning rows of the child and of its rollout's states must fit
-        need = nD + M * (depth[node] + rmax + 3)
+        need = q + M * (depth[node] + rmax + 3)
         if need > Hbuf.shape[2]:
-            Hbuf = _widen(Hbuf, max(need, nD + 2 * (Hbuf.shape[2] - nD)))
+            Hbuf = _widen(Hbuf, max(need, q + 2 * (Hbuf.shape[2] - q)))
         # 2. expansion
         if nuntried[node] > 0:
             nuntried[node] -= 1
@@ -642,7 +670,7 @@ def search_core(
                     if abs(X[j, 0] - box[0]) > box[2] or abs(X[j, 1] - box[1]) > box[2]:
                         outside = True
             nc = _chain(node, parent, cnode, chain)
-            npath = _project(chain, nc, m_of, Hbuf, Xbuf, LD, Pd, X, m, inv2l2, sf2, Kd, Pp, Kp, VD, VA)
+            npath = _project(chain, nc, m_of, Hbuf, Xbuf, LD, Pd, axes, X, m, inv2l2, sf2, Pp, Kp, VD, VA)
             _posterior_block(blocks, a, m, VD, q, VA, npath, S)
             arv = _arv_of(S, m, noise, out_scale, Lw, Xw)
             child = n_nodes
@@ -660,7 +688,7 @@ def search_core(
                 poses[child, i] = next_pose[i]
             # the child's conditioning: the parent's plus this edge's block (extend)
             if condition_on_path:
-                _extend_block(S, m, noise, VD, q, VA, npath, LD, chain, nc, m_of, Hbuf, nD, child, Ls, Lsi, B)
+                _extend_block(S, m, noise, VD, q, VA, npath, chain, nc, m_of, Hbuf, child, Ls, Lsi, B)
                 for j in range(m):
                     Xbuf[child, j, 0] = X[j, 0]
                     Xbuf[child, j, 1] = X[j, 1]
@@ -693,9 +721,9 @@ def search_core(
         for i in range(D):
             G[i] = 0.0
         if rd > 0:
-            work = (valid, acts, place_scratch, X2, chain, Kd, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose)
+            work = (valid, acts, place_scratch, X2, chain, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose)
             if _rollout(rng, node, rd, D, G, N, poses, parent, cnode, m_of, local, counts, lo, hi, reach, def_box, box,
-                        Hbuf, Xbuf, LD, Pd, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale,
+                        Hbuf, Xbuf, LD, Pd, axes, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale,
                         table, tlo, tspacing, tn, ends, work):
                 outside = True
         # 4. backpropagation
@@ -803,47 +831,49 @@ def _widen(Hbuf, width):
 
 
 @_jit
-def _extend_block(S, m, noise, VD, q, VA, npath, LD, chain, nc, m_of, Hbuf, nD, slot, Ls, Lsi, B):
-    """Hbuf[slot, :m] = the rows this edge adds to L_P^{-1} (PathInformation.extend):
-    [−L_s^{-1} V^T L_P^{-1}, L_s^{-1}] with L_s = chol(S + σ²I)."""
+def _extend_block(S, m, noise, VD, q, VA, npath, chain, nc, m_of, Hbuf, slot, Ls, Lsi, B):
+    """Hbuf[slot, :m] = the rows this edge adds to L_P^{-1} (PathInformation.extend),
+    [−L_s^{-1} V^T L_P^{-1}, L_s^{-1}] with L_s = chol(S + σ²I), its data part kept in the
+    data rows' space: L_P^{-1}'s path rows are [G L_D^{-1}, H_A] and a block stores [G, H_A]
+    (q + a columns), so that V^T L_P^{-1}'s data part is (VD^T + VA^T G) L_D^{-1} and the
+    projection of the next points needs G VD, not another product with L_D^{-1}."""
     for i in range(m):
         for j in range(m):
             B[i, j] = S[i, j]
         B[i, i] += noise
     _cholesky(B, m, Ls)
     _tri_inv(Ls, m, Lsi)
-    width = nD + npath
+    width = q + npath
     VtL = np.zeros((m, width))
-    # data columns: VD^T LD
-    VDt = np.empty((m, q))
-    for i in range(m):
+    for i in range(m):  # data columns: VD^T
         for r in range(q):
-            VDt[i, r] = VD[r, i]
-    VtLD = VDt @ LD
-    for i in range(m):
-        for c in range(nD):
-            VtL[i, c] = VtLD[i, c]
-    # VA^T H, block by block of the chain
+            VtL[i, r] = VD[r, i]
+    # VA^T [G, H_A], block by block of the chain
+    acc = np.empty(width)
     row = 0
     for b in range(nc):
         u = chain[b]
         mu = m_of[u]
-        cols = nD + row + mu
+        cols = q + row + mu
         Hb = Hbuf[u]
-        for i in range(m):
+        for i in range(m):  # VtL[i, c] += Σ_r VA[row + r, i] Hb[r, c], the sum taken first, r in order
             for c in range(cols):
-                s = 0.0
-                for r in range(mu):
-                    s += VA[row + r, i] * Hb[r, c]
-                VtL[i, c] += s
+                acc[c] = 0.0
+            for r in range(mu):
+                v = VA[row + r, i]
+                for c in range(cols):
+                    acc[c] += v * Hb[r, c]
+            for c in range(cols):
+                VtL[i, c] += acc[c]
         row += mu
     out = Hbuf[slot]
-    for i in range(m):
+    for i in range(m):  # out[i, c] = −Σ_k Lsi[i, k] VtL[k, c], k in order
         for c in range(width):
-            s = 0.0
-            for k in range(m):
-                s -= Lsi[i, k] * VtL[k, c]
-            out[i, c] = s
+            out[i, c] = 0.0
+        for k in range(m):
+            v = Lsi[i, k]
+            for c in range(width):
+                out[i, c] -= v * VtL[k, c]
         for c in range(m):
             out[i, width + c] = Lsi[i, c]
 
@@ -926,8 +956,8 @@ def tree_bytes(problem, params) -> int:
     horizon = params.horizon_edges() if params.backup is Backup.horizon else -1
     dmax = N + params.rollout_depth if horizon <= 0 else horizon
     rmax = max(params.rollout_depth, horizon, 1)
-    nD = problem.info.root.P.shape[0]
-    return 8 * (N + rmax + 1) * M * (nD + M * (min(dmax, DEPTH0) + rmax + 2))
+    q = problem.info.root.LD.shape[0]
+    return 8 * (N + rmax + 1) * M * (q + M * (min(dmax, DEPTH0) + rmax + 2))
 
 
 def supports(problem, params) -> bool:
@@ -973,7 +1003,7 @@ def search(problem, pose, params, rng):
         float(params.tie_tolerance), floor,
         np.ascontiguousarray(lib.points), np.asarray(lib.counts, dtype=np.int64), np.ascontiguousarray(lib.ends),
         float(lib.reach), float(problem.lo), float(problem.hi), box,
-        np.ascontiguousarray(root.LD), np.ascontiguousarray(root.P), info.blocks, info.pairs, float(info.noise_var),
+        np.ascontiguousarray(root.LD), np.ascontiguousarray(root.P), info.lattice_axes(), info.blocks, info.pairs, float(info.noise_var),
         float(info.out_scale), 0.5 / (info.lengthscale * info.lengthscale), float(info.signal_var),
         bool(problem.condition_on_path), table, tlo, tsp, tn, D,
     )

@@ -17,7 +17,7 @@ from stmcts.models.protocol import ModelContext
 from stmcts.models.spacetime import SpaceTimeModel
 from stmcts.models.transport import TransportModel, position_variance_steps
 from stmcts.models.window import WindowModel
-from stmcts.rewards import PathInformation
+from stmcts.rewards import RANK_TOL, PathInformation, compress
 from stmcts.world.currents import VortexCurrent
 from stmcts.world.forecast import ForecastCurrent
 from stmcts.world.grid import Grid
@@ -187,6 +187,29 @@ def test_compressed_arv_is_within_its_documented_bound_of_the_full_conditioning(
         v2e = exact.single(exact.extend(exact.root, fe, X), 3, X2)[0]
         v2c = comp.single(comp.extend(comp.root, fc, X), 3, X2)[0]
         assert v2c == pytest.approx(v2e, rel=1e-3)
+
+
+def test_the_rank_truncation_of_the_compressed_data_loses_at_most_its_tolerance():
+    """compress keeps the fewest directions of the anchors' factor that lose at most RANK_TOL
+    σ_f² of explained covariance at its check points; at 2,000 other points of the square the
+    loss stays below that too, the off-diagonal terms are within it, and for samples along a
+    track (a mission's) it does truncate."""
+    rng = np.random.default_rng(3)
+    heading = np.cumsum(rng.normal(0, 0.3, 900))
+    X = np.cumsum(0.4 * np.column_stack([np.cos(heading), np.sin(heading)]), axis=0)
+    X -= X.mean(axis=0)
+    gp = GaussianProcess(10.0, 1.0, 0.01).fit(X, np.sin(X[:, 0] / 7) + 0.1 * rng.standard_normal(900), optimize=False)
+    centre = np.array([3.0, -2.0])
+    Z, R = compress(gp, centre)
+    Z0, R0 = compress(gp, centre, rank_tol=0.0)
+    assert np.array_equal(Z, Z0) and R0.shape[0] == Z.shape[0] and R.shape[0] < 0.6 * R0.shape[0]
+    Xs = centre + rng.uniform(-20, 20, (2000, 2))
+    K = se_kernel(Z, Xs, gp.lengthscale, gp.signal_var)
+    V, V0 = R @ K, R0 @ K
+    loss = np.einsum("ij,ij->j", V0, V0) - np.einsum("ij,ij->j", V, V)
+    assert loss.min() >= -1e-12 and loss.max() <= RANK_TOL * gp.signal_var
+    cross = np.abs(V0[:, :200].T @ V0[:, 200:400] - V[:, :200].T @ V[:, 200:400]).max()
+    assert cross <= RANK_TOL * gp.signal_var
 
 
 def test_the_coarse_variance_moves_the_nlpd_by_less_than_2e3_nats():
