@@ -6,13 +6,18 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import solve_triangular
+from scipy.linalg.lapack import dtrtri
 
-from stmcts.gp import grow_factor, robust_cholesky
+from stmcts.gp import robust_cholesky
+
+SPARE = 64  # rows of room kept beyond n in the factor's buffers (a step's actions fit)
 
 
 class Samples:
     """Positions X (n, 2) [m], values y (n,), steps t (n,) and, once computed, L = chol(K) and
-    L^{-1} for the model's K (kernel plus noise)."""
+    L^{-1} for the model's K (kernel plus noise): views of buffers with room to grow, so that
+    an action's samples add their rows without copying the factors (a posterior that holds the
+    views keeps seeing its own factor: growing writes only the rows and columns beyond it)."""
 
     def __init__(self, normalize_y: bool):
         self.normalize_y = normalize_y
@@ -36,14 +41,37 @@ class Samples:
 
     def factorise(self, K: np.ndarray) -> None:
         """L and L^{-1} of K (n, n), the samples' kernel matrix with their noise."""
-        self.L = robust_cholesky(K)
-        self.Linv = solve_triangular(self.L, np.eye(self.n), lower=True) if self.n else np.zeros((0, 0))
+        n = self.n
+        L = robust_cholesky(K)
+        Linv = dtrtri(L, lower=1)[0] if n else np.zeros((0, 0))  # n³/3, a third of a triangular solve's
+        self._Lbuf, self._Ibuf = np.zeros((n + SPARE, n + SPARE)), np.zeros((n + SPARE, n + SPARE))
+        self._Lbuf[:n, :n], self._Ibuf[:n, :n] = L, Linv
+        self.L, self.Linv = self._Lbuf[:n, :n], self._Ibuf[:n, :n]
+
+    def _grow(self, K_on: np.ndarray, K_nn: np.ndarray) -> None:
+        """The factor of [[K, K_on], [K_on^T, K_nn]] and its inverse in O(n² m) (as
+        stmcts.gp.grow_factor): chol = [[L, 0], [B^T, L_s]] with B = L^{-1} K_on and L_s =
+        chol(K_nn − B^T B); inverse [[L^{-1}, 0], [−L_s^{-1} B^T L^{-1}, L_s^{-1}]]."""
+        n, m = self.L.shape[0], K_nn.shape[0]
+        if n + m > self._Lbuf.shape[0]:  # out of room: move to buffers twice as large
+            cap = 2 * (n + m)
+            Lb, Ib = np.zeros((cap, cap)), np.zeros((cap, cap))
+            Lb[:n, :n], Ib[:n, :n] = self.L, self.Linv
+            self._Lbuf, self._Ibuf = Lb, Ib
+        B = self.Linv @ K_on  # (n, m)
+        Ls = robust_cholesky(K_nn - B.T @ B)
+        Ls_inv = solve_triangular(Ls, np.eye(m), lower=True)
+        self._Lbuf[n : n + m, :n] = B.T
+        self._Lbuf[n : n + m, n : n + m] = Ls
+        self._Ibuf[n : n + m, :n] = -(Ls_inv @ B.T) @ self.Linv
+        self._Ibuf[n : n + m, n : n + m] = Ls_inv
+        self.L, self.Linv = self._Lbuf[: n + m, : n + m], self._Ibuf[: n + m, : n + m]
 
     def append(self, X: np.ndarray, y: np.ndarray, t: int, K_on=None, K_nn=None) -> None:
         """Add one action's samples; with their kernel blocks against the old samples (K_on)
         and among themselves (K_nn, noise included), grow the factor in O(n² m) if it is current."""
         if self.L is not None and K_on is not None:
-            self.L, self.Linv = grow_factor(self.L, self.Linv, K_on, K_nn)
+            self._grow(K_on, K_nn)
         self.X = np.vstack([self.X, X])
         self.y = np.concatenate([self.y, np.asarray(y, dtype=float).reshape(-1)])
         self.t = np.concatenate([self.t, np.full(X.shape[0], t, dtype=np.int64)])

@@ -28,7 +28,7 @@ from enum import StrEnum
 import numpy as np
 
 from stmcts.world.currents import Current
-from stmcts.world.grid import Grid, bilinear
+from stmcts.world.grid import Bilinear, Grid
 from stmcts.world.streams import keyed_generator
 
 
@@ -103,6 +103,7 @@ class ForecastCurrent:
         self._stream = stream
         self._errors: dict[int, np.ndarray] = {}
         self._on_grid: dict[int, np.ndarray] = {}
+        self._interp: dict[int, tuple[Bilinear, Bilinear]] = {}  # the error field's interpolants, recent steps
         self._points = grid.points()
         self._factor = se_correlation_factor(grid.axis, self.lengthscale) if self.kind is ForecastError.field else None
 
@@ -151,5 +152,10 @@ class ForecastCurrent:
             n = self.grid.shape[0]
             idx = np.clip(np.rint((xy - self.grid.lo) / self.grid.spacing).astype(np.intp), 0, n - 1)
             return self.truth(t, xy) + e[idx[:, 1], idx[:, 0]]
-        err = np.column_stack([bilinear(e[..., c], self.grid, xy) for c in range(2)])
+        if t not in self._interp:
+            if len(self._interp) >= 8:
+                del self._interp[min(self._interp)]
+            self._interp[t] = (Bilinear(e[..., 0], self.grid), Bilinear(e[..., 1], self.grid))
+        ex, ey = self._interp[t]
+        err = np.column_stack([ex(xy), ey(xy)])
         return self.truth(t, xy) + err

@@ -189,6 +189,32 @@ def test_compressed_arv_is_within_its_documented_bound_of_the_full_conditioning(
         assert v2c == pytest.approx(v2e, rel=1e-3)
 
 
+def test_samples_grown_action_by_action_match_one_factorisation():
+    """Samples grows its factor and inverse in buffers with room (and moves to larger ones
+    when full): the result equals a Cholesky factorisation of the whole kernel matrix, and a
+    view taken before growing still holds its own factor."""
+    from stmcts.models.samples import SPARE, Samples
+
+    rng = np.random.default_rng(5)
+    X = rng.uniform(-10, 10, (30 + 2 * SPARE, 2))
+
+    def kernel(A):  # with the noise
+        return se_kernel(A, A, 4.0, 1.0) + 0.01 * np.eye(A.shape[0])
+
+    s = Samples(normalize_y=False)
+    s.append(X[:30], np.zeros(30), 0)
+    s.factorise(kernel(X[:30]))
+    first = s.L
+    before = first.copy()
+    for i in range(30, X.shape[0], 7):  # past the buffers' room: they move once
+        Xn = X[i : i + 7]
+        s.append(Xn, np.zeros(len(Xn)), 1, se_kernel(s.X, Xn, 4.0, 1.0), kernel(Xn))
+    full = np.linalg.cholesky(kernel(X))
+    np.testing.assert_allclose(s.L, full, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(s.Linv @ full, np.eye(X.shape[0]), atol=1e-8)
+    np.testing.assert_array_equal(first, before)
+
+
 def test_the_rank_truncation_of_the_compressed_data_loses_at_most_its_tolerance():
     """compress keeps the fewest directions of the anchors' factor that lose at most RANK_TOL
     σ_f² of explained covariance at its check points; at 2,000 other points of the square the
