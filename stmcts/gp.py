@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import solve_triangular
+from scipy.linalg.blas import dtrmm
 from scipy.spatial.distance import cdist
 from scipy.linalg.lapack import dpotrf, dpotri, dpotrs
 
@@ -90,6 +91,21 @@ def mean_grid(axis: np.ndarray, X: np.ndarray, weights: np.ndarray, lengthscale:
     return (Ey * (scale * weights)) @ Ex.T
 
 
+#: From this many samples on, products with the lower-triangular inverse factor go through BLAS's
+#: trmm (half the flops of a general product; the last bits differ). Below, a general product, so
+#: that the window model's numbers stay as they were.
+TRIANGULAR_PRODUCT_MIN_N = 256
+
+
+def lower_times(F: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """F @ B for a lower-triangular F (n, n) and B (n, k)."""
+    if F.shape[0] < TRIANGULAR_PRODUCT_MIN_N:
+        return F @ B
+    # trmm takes Fortran order: F^T is F's transpose without a copy when F is C-ordered
+    FT = F.T if F.T.flags.f_contiguous else np.asfortranarray(F.T)
+    return dtrmm(1.0, FT, np.asfortranarray(B), lower=0, trans_a=1)
+
+
 def var_grid(axis: np.ndarray, X: np.ndarray, F: np.ndarray, lengthscale: float, signal_var: float,
              rows_per_block: int = 16) -> np.ndarray:
     """σ_f² − |F k(X, x)|² on the square grid axis × axis, (ny, nx): the latent posterior
@@ -101,13 +117,17 @@ def var_grid(axis: np.ndarray, X: np.ndarray, F: np.ndarray, lengthscale: float,
     c = -0.5 / (lengthscale * lengthscale)
     Ex = np.exp(c * (axis[:, None] - X[:, 0]) ** 2)  # (nx, n)
     Ey = np.exp(c * (axis[:, None] - X[:, 1]) ** 2)  # (ny, n)
-    FT = F.T * signal_var  # k = σ_f² e_x e_y
     out = np.empty((N, N))
+    FT = F.T * signal_var  # k = σ_f² e_x e_y
     for r0 in range(0, N, rows_per_block):
         rows = Ey[r0 : r0 + rows_per_block]  # (b, n)
         K = (rows[:, None, :] * Ex[None, :, :]).reshape(-1, n)  # (b·nx, n)
-        V = K @ FT
-        out[r0 : r0 + rows.shape[0]] = (signal_var - np.einsum("ij,ij->i", V, V)).reshape(-1, N)
+        if n >= TRIANGULAR_PRODUCT_MIN_N:
+            V = lower_times(F, K.T * signal_var)  # (n, b·nx)
+            out[r0 : r0 + rows.shape[0]] = (signal_var - np.einsum("ij,ij->j", V, V)).reshape(-1, N)
+        else:
+            V = K @ FT
+            out[r0 : r0 + rows.shape[0]] = (signal_var - np.einsum("ij,ij->i", V, V)).reshape(-1, N)
     return np.maximum(out, 0.0)
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dposv, dpotrf, dtrtri
 
-from stmcts.gp import GaussianProcess, robust_cholesky, se_kernel
+from stmcts.gp import GaussianProcess, lower_times, robust_cholesky, se_kernel
 from stmcts.primitives import PrimitiveLibrary
 
 
@@ -237,7 +237,7 @@ def compress(gp, centre: np.ndarray, half_width: float = ANCHOR_HALF_WIDTH, rank
     Z is a lattice of spacing l/3 over the square; k(D, x) ≈ k(D, Z) K_ZZ^+ k(Z, x) (the kernel
     interpolated from the anchors, Nyström; K_ZZ^+ keeps the eigenvalues above 1e-9 of the
     largest), so the data enter only through the r × r matrix C = K_ZZ^+ (F K_DZ)^T (F K_DZ) K_ZZ^+
-    = R_0^T R_0 (R_0 from the QR of F K_DZ K_ZZ^+). Interpolating a Gaussian from Gaussians is
+    = R_0^T R_0 (R_0 = R_W K_ZZ^+, R_W from the QR of F K_DZ). Interpolating a Gaussian from Gaussians is
     ill-conditioned, which sets the floor: the explained covariance k(X, D)(K + Σ)^{-1}k(D, X)
     is within about 5e-7 of the prior variance inside the square (at most 2e-6, tested against
     the full conditioning), i.e. within about 1e-4 of the posterior variance.
@@ -254,9 +254,8 @@ def compress(gp, centre: np.ndarray, half_width: float = ANCHOR_HALF_WIDTH, rank
     """
     O, Kzz_pinv, Kzc, gram = _anchor_lattice(float(gp.lengthscale), float(gp.signal_var), float(half_width))
     Z = np.column_stack([centre[0] + O[:, 0], centre[1] + O[:, 1]])
-    W = gp.inverse_factor() @ se_kernel(gp.X_, Z, gp.lengthscale, gp.signal_var)  # (n, r)
-    M = W @ Kzz_pinv  # (n, r): F K_DZ K_ZZ^+
-    R0 = np.linalg.qr(M, mode="r")  # M^T M = R0^T R0, (min(n, r), r)
+    W = lower_times(gp.inverse_factor(), se_kernel(gp.X_, Z, gp.lengthscale, gp.signal_var))  # (n, r)
+    R0 = np.linalg.qr(W, mode="r") @ Kzz_pinv  # M = W K_ZZ^+: M^T M = R0^T R0, (min(n, r), r)
     _, U = np.linalg.eigh(R0 @ gram @ R0.T)  # of E E^T, E = R0 k(Z, C)
     U = U[:, ::-1]  # largest first
     UR = U.T @ R0

@@ -237,3 +237,18 @@ def test_failed_optimiser_keeps_previous_hyperparameters(monkeypatch):
     gp.fit(X, y, optimize=True)
     assert not gp.optimizer_ok_
     assert (gp.lengthscale, gp.signal_var, gp.noise_var) == pytest.approx((7.0, 2.0, 0.3))
+
+
+def test_lower_times_is_the_product_with_a_lower_triangular_factor():
+    """lower_times (BLAS trmm from TRIANGULAR_PRODUCT_MIN_N samples on) equals F @ B, also for
+    a factor that is a view into a larger buffer (the long-memory models')."""
+    from stmcts.gp import TRIANGULAR_PRODUCT_MIN_N, lower_times
+
+    rng = np.random.default_rng(0)
+    for n in (5, TRIANGULAR_PRODUCT_MIN_N + 44):
+        F = np.tril(rng.standard_normal((n, n)))
+        B = rng.standard_normal((n, 9))
+        buf = np.zeros((n + 7, n + 7))
+        buf[:n, :n] = F
+        for f in (F, buf[:n, :n]):
+            np.testing.assert_allclose(lower_times(f, B), F @ B, rtol=1e-12, atol=1e-12)

@@ -75,7 +75,7 @@ class TreePlanner:
     backup: Backup = Backup.sum
     horizon: int | None = None
     tie_tolerance: float = 1e-6
-    arv_compress_above: int | None = 256
+    arv_compress_above: int | None = 64
     core: Core = Core.compiled
 
     selection: ClassVar[Selection] = Selection.pareto_ucb
