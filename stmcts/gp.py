@@ -98,7 +98,9 @@ TRIANGULAR_PRODUCT_MIN_N = 256
 
 
 def lower_times(F: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """F @ B for a lower-triangular F (n, n) and B (n, k)."""
+    """F @ B for a lower-triangular F (n, n) and B (n, k): from TRIANGULAR_PRODUCT_MIN_N rows on
+    only F's lower triangle is read, so F must be triangular (every factor here is: L^{-1}, or
+    L^{-1} with scaled columns)."""
     if F.shape[0] < TRIANGULAR_PRODUCT_MIN_N:
         return F @ B
     # trmm takes Fortran order: F^T is F's transpose without a copy when F is C-ordered
@@ -109,7 +111,8 @@ def lower_times(F: np.ndarray, B: np.ndarray) -> np.ndarray:
 def var_grid(axis: np.ndarray, X: np.ndarray, F: np.ndarray, lengthscale: float, signal_var: float,
              rows_per_block: int = 16) -> np.ndarray:
     """σ_f² − |F k(X, x)|² on the square grid axis × axis, (ny, nx): the latent posterior
-    variance when F^T F = (K + Σ_noise)^{-1} (F = L^{-1} for a spatial GP). Block by block of
+    variance when F^T F = (K + Σ_noise)^{-1}, F lower triangular (L^{-1} for a spatial GP; see
+    :func:`lower_times`). Block by block of
     grid rows, the kernel rows from the same separable factors as :func:`mean_grid`. O(N² n²)."""
     N, n = axis.size, X.shape[0]
     if n == 0:
@@ -118,7 +121,7 @@ def var_grid(axis: np.ndarray, X: np.ndarray, F: np.ndarray, lengthscale: float,
     Ex = np.exp(c * (axis[:, None] - X[:, 0]) ** 2)  # (nx, n)
     Ey = np.exp(c * (axis[:, None] - X[:, 1]) ** 2)  # (ny, n)
     out = np.empty((N, N))
-    FT = F.T * signal_var  # k = σ_f² e_x e_y
+    FT = F.T * signal_var if n < TRIANGULAR_PRODUCT_MIN_N else None  # k = σ_f² e_x e_y
     for r0 in range(0, N, rows_per_block):
         rows = Ey[r0 : r0 + rows_per_block]  # (b, n)
         K = (rows[:, None, :] * Ex[None, :, :]).reshape(-1, n)  # (b·nx, n)

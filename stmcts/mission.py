@@ -61,7 +61,7 @@ def planner_name(planner) -> str:
 
 #: Above this many samples, the NLPD's variance is computed on a coarser grid (spacing l/2) and
 #: interpolated: exact on the 1 m grid it costs O(N² n²), 2e10 flops a step at n = 900. The
-#: window model (at most 5 actions' samples, about 35) stays exact; the space-time model's 200-odd
+#: default window model (5 actions' samples, about 35) stays exact; the space-time model's 200-odd
 #: samples took 57 ms a step exactly, half its mission's time, when this was 256.
 EXACT_VARIANCE_MAX_N = 64
 

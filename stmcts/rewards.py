@@ -119,12 +119,14 @@ class PathInformation:
         self.blocks, self.pairs = library.kernel_blocks(gp.lengthscale, gp.signal_var)
         self.noise_eye = self.noise_var * np.eye(library.points.shape[1])
         self.box: tuple[float, float, float] | None = None  # (x, y, half width) of the anchors
-        if centre is not None and compress_above is not None and gp.n > compress_above:
+        # compressed when there are more samples than compress_above and than anchors (169 at
+        # the defaults: with fewer samples than anchors the exact conditioning is the smaller)
+        if (centre is not None and compress_above is not None and gp.n > compress_above
+                and gp.n > anchor_count(gp.lengthscale, half_width)):
             Z, R = compress(gp, np.asarray(centre, dtype=float)[:2], half_width)
-            if Z.shape[0] < gp.n:
-                self.root = Conditioning(Z, R, np.zeros((0, Z.shape[0])))
-                self.box = (float(centre[0]), float(centre[1]), half_width)
-                return
+            self.root = Conditioning(Z, R, np.zeros((0, Z.shape[0])))
+            self.box = (float(centre[0]), float(centre[1]), half_width)
+            return
         self.root = Conditioning(gp.X_, gp.inverse_factor(), np.zeros((0, gp.n)))  # shared, never written to
 
     def lattice_axes(self) -> np.ndarray:
@@ -198,12 +200,19 @@ class PathInformation:
         return self._arv(S, S + self.noise_eye[:m, :m])
 
 
-#: The largest error the rank truncation of the compressed data may add to the explained
-#: covariance k(x, D)(K + Σ)^{-1}k(D, x), in units of σ_f², at any check point of the square.
+#: The error the rank truncation of the compressed data may add to the explained covariance
+#: k(x, D)(K + Σ)^{-1}k(D, x), in units of σ_f²: held to a quarter of it at the check points
+#: (:func:`compress`), about it between them; 2,000 times below the compression's own floor.
 RANK_TOL = 1e-9
 
 
-@lru_cache(maxsize=16)
+def anchor_count(lengthscale: float, half_width: float = ANCHOR_HALF_WIDTH) -> int:
+    """The number of anchors :func:`compress` puts in the square: (2k + 1)², k = ⌈w / (l/3)⌉."""
+    k = int(np.ceil(half_width / (lengthscale / 3.0)))
+    return (2 * k + 1) ** 2
+
+
+@lru_cache(maxsize=4)
 def _anchor_lattice(lengthscale: float, signal_var: float, half_width: float) -> tuple[np.ndarray, ...]:
     """What :func:`compress` needs that depends on the hyperparameters only, relative to the
     centre: the anchors' offsets O (r, 2) on a lattice of spacing l/3, K_ZZ^+ (r, r), the kernel
@@ -242,15 +251,17 @@ def compress(gp, centre: np.ndarray, half_width: float = ANCHOR_HALF_WIDTH, rank
     is within about 5e-7 of the prior variance inside the square (at most 2e-6, tested against
     the full conditioning), i.e. within about 1e-4 of the posterior variance.
 
-    Then the rank: of R_0's rows, only a few dozen directions matter inside the square. With E =
-    R_0 k(Z, C) at check points C (a lattice of spacing l/8 over the square) and U the
+    Then the rank: of R_0's rows, only some directions matter inside the square. With E =
+    R_0 k(Z, C) at check points C (a lattice of spacing l/4 over the square) and U the
     eigenvectors of E E^T, largest first, R = U_p^T R_0 keeps the fewest p for which the
     explained covariance loses at most `rank_tol`/4 σ_f² at every check point (its loss at x is
-    |(I − U_p U_p^T) R_0 k(Z, x)|²), so that between the checks it stays within `rank_tol`
-    (tested at random points). Samples along a robot's track keep about half of the 169 rows or
-    fewer; samples that cover the whole square keep all of them. The search's cost per
-    primitive is O(p r) instead of O(r²). Cost once per decision O(n² r), r = 169 anchors
-    (13 × 13 at the defaults).
+    |(I − U_p U_p^T) R_0 k(Z, x)|²). The margin is a heuristic, not a bound: between the check
+    points the loss stayed within `rank_tol` in the tests (l = 10, σ_n² = 0.01) and in 11
+    configurations at the defaults, but a review found 1.2e-9 near the square's edge with
+    l = 8, σ_n² = 1e-4; all of it far below the compression's floor above. Kept: 30–86 of the
+    169 rows in the states measured (tracks, clusters, samples filling the square), nearly all
+    for samples that spread well beyond it. The search's cost per primitive is O(p r) instead
+    of O(r²). Cost once per decision O(n² r), r = 169 anchors (13 × 13 at the defaults).
     """
     O, Kzz_pinv, Kzc, gram = _anchor_lattice(float(gp.lengthscale), float(gp.signal_var), float(half_width))
     Z = np.column_stack([centre[0] + O[:, 0], centre[1] + O[:, 1]])

@@ -19,7 +19,7 @@ Layout of the tree (node 0 is the root, one node per iteration):
   Hbuf[i, :m_i, :q + a_i] (q data rows' columns, :func:`_extend_block`) and its points Xbuf[i, :m_i]; the full conditioning is read by
   walking up the tree.
 
-The compile takes about 13 s once (see the module's first comment for what it cost before) and
+The compile takes about 14 s once (see the module's first comment for what it cost before) and
 is cached on disk (Numba's ``cache=True``); later imports load it in well under a second.
 """
 
@@ -39,7 +39,7 @@ FINAL_FRONT, FINAL_MOST_VISITED, FINAL_BEST_MEAN = 0, 1, 2
 NAN = np.nan
 # Every function of the core: cached on disk; divisions without Python's zero-division checks
 # (no denominator here can be zero); the helpers without the wrappers that would make them
-# callable from Python. For the compile's sake (19 -> 13 s) the core also copies with loops
+# callable from Python. For the compile's sake (19 -> 14 s) the core also copies with loops
 # rather than slice assignments (each kind of which compiles Numba's broadcasting, ~2 s), and
 # starts counters that it passes on as np.int64(0), not 0 (a literal argument compiles the
 # callee a second time).

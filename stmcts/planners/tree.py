@@ -60,9 +60,10 @@ class TreePlanner:
     backup: sum (the paper) or horizon (returns of equal length; :mod:`search`).
     horizon: edges from the root with backup=horizon; null: 1 + rollout_depth.
     tie_tolerance: values closer than this are ties, broken by the rng; 0: exact.
-    arv_compress_above: with more samples than this (a long-memory model), the ARV's data part
-        is compressed onto anchors around the robot (:func:`stmcts.rewards.compress`, error below
-        2e-6 of the prior variance, tested); null: always exact.
+    arv_compress_above: with more samples than this and than the anchors (169 at the defaults;
+        a long-memory model), the ARV's data part is compressed onto anchors around the robot
+        (:func:`stmcts.rewards.compress`, error below 2e-6 of the prior variance, tested); null:
+        always exact.
     core: compiled (the Numba search, :mod:`stmcts.planners.core`; the default) or python (the
         reference search; also used where the compiled one does not apply: a time budget).
     """
