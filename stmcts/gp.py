@@ -103,9 +103,8 @@ def lower_times(F: np.ndarray, B: np.ndarray) -> np.ndarray:
     L^{-1} with scaled columns)."""
     if F.shape[0] < TRIANGULAR_PRODUCT_MIN_N:
         return F @ B
-    # trmm takes Fortran order: F^T is F's transpose without a copy when F is C-ordered
-    FT = F.T if F.T.flags.f_contiguous else np.asfortranarray(F.T)
-    return dtrmm(1.0, FT, np.asfortranarray(B), lower=0, trans_a=1)
+    # trmm takes Fortran order: F^T is, without a copy, when F is C-ordered
+    return dtrmm(1.0, np.asfortranarray(F.T), np.asfortranarray(B), lower=0, trans_a=1)
 
 
 def var_grid(axis: np.ndarray, X: np.ndarray, F: np.ndarray, lengthscale: float, signal_var: float,
@@ -125,36 +124,45 @@ def var_grid(axis: np.ndarray, X: np.ndarray, F: np.ndarray, lengthscale: float,
     for r0 in range(0, N, rows_per_block):
         rows = Ey[r0 : r0 + rows_per_block]  # (b, n)
         K = (rows[:, None, :] * Ex[None, :, :]).reshape(-1, n)  # (b·nx, n)
-        if n >= TRIANGULAR_PRODUCT_MIN_N:
-            V = lower_times(F, K.T * signal_var)  # (n, b·nx)
-            out[r0 : r0 + rows.shape[0]] = (signal_var - np.einsum("ij,ij->j", V, V)).reshape(-1, N)
-        else:
-            V = K @ FT
-            out[r0 : r0 + rows.shape[0]] = (signal_var - np.einsum("ij,ij->i", V, V)).reshape(-1, N)
+        V = K @ FT if FT is not None else lower_times(F, K.T * signal_var).T  # (b·nx, n)
+        out[r0 : r0 + rows.shape[0]] = (signal_var - np.einsum("ij,ij->i", V, V)).reshape(-1, N)
     return np.maximum(out, 0.0)
 
 
-def grow_factor(L: np.ndarray, Linv: np.ndarray | None, K_on: np.ndarray, K_nn: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-    """The Cholesky factor of [[K, K_on], [K_on^T, K_nn]] from L = chol(K), in O(n² m):
+def grown_rows(L: np.ndarray, Linv: np.ndarray | None, K_on: np.ndarray, K_nn: np.ndarray,
+               B: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """The m rows that m new points add to the Cholesky factor of [[K, K_on], [K_on^T, K_nn]],
+    from L = chol(K), in O(n² m):
 
         chol = [[L, 0], [B^T, L_s]],  B = L^{-1} K_on,  L_s = chol(K_nn − B^T B),
 
-    and, if L^{-1} is given, its inverse [[L^{-1}, 0], [−L_s^{-1} B^T L^{-1}, L_s^{-1}]].
-    K_nn includes the new points' noise."""
+    and, if L^{-1} is given, the rows of its inverse [[L^{-1}, 0], [−L_s^{-1} B^T L^{-1}, L_s^{-1}]]:
+    ((m, n + m), (m, n + m) or None). K_nn includes the new points' noise; B may be given (as
+    L^{-1} K_on, when L is a view that a triangular solve would copy)."""
     n, m = L.shape[0], K_nn.shape[0]
-    B = solve_triangular(L, K_on, lower=True) if n else np.zeros((0, m))  # (n, m)
+    if B is None:
+        B = solve_triangular(L, K_on, lower=True) if n else np.zeros((0, m))  # (n, m)
     Ls = robust_cholesky(K_nn - B.T @ B)
+    rows = np.hstack([B.T, Ls])
+    if Linv is None:
+        return rows, None
+    Ls_inv = solve_triangular(Ls, np.eye(m), lower=True)
+    return rows, np.hstack([-(Ls_inv @ B.T) @ Linv, Ls_inv])
+
+
+def grow_factor(L: np.ndarray, Linv: np.ndarray | None, K_on: np.ndarray, K_nn: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """The Cholesky factor of [[K, K_on], [K_on^T, K_nn]] from L = chol(K), and its inverse if
+    L^{-1} is given: L grown by :func:`grown_rows`, into new arrays."""
+    n, m = L.shape[0], K_nn.shape[0]
+    rows, inv_rows = grown_rows(L, Linv, K_on, K_nn)
     out = np.zeros((n + m, n + m))
     out[:n, :n] = L
-    out[n:, :n] = B.T
-    out[n:, n:] = Ls
+    out[n:] = rows
     if Linv is None:
         return out, None
-    Ls_inv = solve_triangular(Ls, np.eye(m), lower=True)
     inv = np.zeros((n + m, n + m))
     inv[:n, :n] = Linv
-    inv[n:, :n] = -(Ls_inv @ B.T) @ Linv
-    inv[n:, n:] = Ls_inv
+    inv[n:] = inv_rows
     return out, inv
 
 

@@ -121,25 +121,20 @@ class PathInformation:
         self.box: tuple[float, float, float] | None = None  # (x, y, half width) of the anchors
         # compressed when there are more samples than compress_above and than anchors (169 at
         # the defaults: with fewer samples than anchors the exact conditioning is the smaller)
+        # (2, n) the anchors' lattice axes when the data are compressed (the anchors are their
+        # grid, x fastest: P[j n + i] = (axes[0, i], axes[1, j])), else (2, 0): what the compiled
+        # search's separable kernel takes
+        self.axes = np.zeros((2, 0))
+        offsets = _anchor_offsets(gp.lengthscale, half_width)
         if (centre is not None and compress_above is not None and gp.n > compress_above
-                and gp.n > anchor_count(gp.lengthscale, half_width)):
-            Z, R = compress(gp, np.asarray(centre, dtype=float)[:2], half_width)
+                and gp.n > offsets.size**2):
+            centre = np.asarray(centre, dtype=float)[:2]
+            Z, R = compress(gp, centre, half_width)
             self.root = Conditioning(Z, R, np.zeros((0, Z.shape[0])))
             self.box = (float(centre[0]), float(centre[1]), half_width)
+            self.axes = np.array([centre[0] + offsets, centre[1] + offsets])
             return
         self.root = Conditioning(gp.X_, gp.inverse_factor(), np.zeros((0, gp.n)))  # shared, never written to
-
-    def lattice_axes(self) -> np.ndarray:
-        """(2, n) the axes of the anchors' lattice when the data are compressed (the anchors are
-        their grid, x fastest: P[j n + i] = (axes[0, i], axes[1, j])), else (2, 0): what the
-        compiled search's separable kernel takes."""
-        if self.box is None:
-            return np.zeros((2, 0))
-        P = self.root.P
-        n = int(round(np.sqrt(P.shape[0])))
-        axes = np.array([P[:n, 0], P[::n, 1]])
-        assert n * n == P.shape[0] and np.array_equal(P, np.column_stack([np.tile(axes[0], n), np.repeat(axes[1], n)]))
-        return axes
 
     def _check_box(self, X: np.ndarray) -> None:
         if self.box is not None:
@@ -206,10 +201,12 @@ class PathInformation:
 RANK_TOL = 1e-9
 
 
-def anchor_count(lengthscale: float, half_width: float = ANCHOR_HALF_WIDTH) -> int:
-    """The number of anchors :func:`compress` puts in the square: (2k + 1)², k = ⌈w / (l/3)⌉."""
-    k = int(np.ceil(half_width / (lengthscale / 3.0)))
-    return (2 * k + 1) ** 2
+def _anchor_offsets(lengthscale: float, half_width: float) -> np.ndarray:
+    """The anchors' lattice along one axis, relative to the centre: spacing l/3 out to the
+    square's half width (13 points at the defaults; the anchors are its square grid)."""
+    h = lengthscale / 3.0
+    k = int(np.ceil(half_width / h))
+    return h * np.arange(-k, k + 1)
 
 
 @lru_cache(maxsize=4)
@@ -218,9 +215,7 @@ def _anchor_lattice(lengthscale: float, signal_var: float, half_width: float) ->
     centre: the anchors' offsets O (r, 2) on a lattice of spacing l/3, K_ZZ^+ (r, r), the kernel
     k(O, C) (r, g) to the check points C, a lattice of spacing l/4 over the square, and its Gram
     matrix k(O, C) k(C, O) (r, r)."""
-    h = lengthscale / 3.0
-    k = int(np.ceil(half_width / h))
-    offsets = h * np.arange(-k, k + 1)
+    offsets = _anchor_offsets(lengthscale, half_width)
     gx, gy = np.meshgrid(offsets, offsets)
     O = np.column_stack([gx.ravel(), gy.ravel()])
     Kzz = se_kernel(O, O, lengthscale, signal_var)

@@ -5,10 +5,9 @@ samples (moved, aged or dropped)."""
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dtrtri
 
-from stmcts.gp import robust_cholesky
+from stmcts.gp import grown_rows, robust_cholesky
 
 SPARE = 64  # rows of room kept beyond n in the factor's buffers (a step's actions fit)
 
@@ -49,22 +48,17 @@ class Samples:
         self.L, self.Linv = self._Lbuf[:n, :n], self._Ibuf[:n, :n]
 
     def _grow(self, K_on: np.ndarray, K_nn: np.ndarray) -> None:
-        """The factor of [[K, K_on], [K_on^T, K_nn]] and its inverse in O(n² m) (as
-        stmcts.gp.grow_factor): chol = [[L, 0], [B^T, L_s]] with B = L^{-1} K_on and L_s =
-        chol(K_nn − B^T B); inverse [[L^{-1}, 0], [−L_s^{-1} B^T L^{-1}, L_s^{-1}]]."""
+        """The factor and its inverse grown by the new samples' rows (:func:`stmcts.gp.grown_rows`),
+        written into the buffers; B = L^{-1} K_on by the inverse, as L is a view."""
         n, m = self.L.shape[0], K_nn.shape[0]
         if n + m > self._Lbuf.shape[0]:  # out of room: move to buffers twice as large
             cap = 2 * (n + m)
             Lb, Ib = np.zeros((cap, cap)), np.zeros((cap, cap))
             Lb[:n, :n], Ib[:n, :n] = self.L, self.Linv
             self._Lbuf, self._Ibuf = Lb, Ib
-        B = self.Linv @ K_on  # (n, m)
-        Ls = robust_cholesky(K_nn - B.T @ B)
-        Ls_inv = solve_triangular(Ls, np.eye(m), lower=True)
-        self._Lbuf[n : n + m, :n] = B.T
-        self._Lbuf[n : n + m, n : n + m] = Ls
-        self._Ibuf[n : n + m, :n] = -(Ls_inv @ B.T) @ self.Linv
-        self._Ibuf[n : n + m, n : n + m] = Ls_inv
+        rows, inv_rows = grown_rows(self.L, self.Linv, K_on, K_nn, B=self.Linv @ K_on)
+        self._Lbuf[n : n + m, : n + m] = rows
+        self._Ibuf[n : n + m, : n + m] = inv_rows
         self.L, self.Linv = self._Lbuf[: n + m, : n + m], self._Ibuf[: n + m, : n + m]
 
     def append(self, X: np.ndarray, y: np.ndarray, t: int, K_on=None, K_nn=None) -> None:

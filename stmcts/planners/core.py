@@ -1003,7 +1003,7 @@ def search(problem, pose, params, rng):
         float(params.tie_tolerance), floor,
         np.ascontiguousarray(lib.points), np.asarray(lib.counts, dtype=np.int64), np.ascontiguousarray(lib.ends),
         float(lib.reach), float(problem.lo), float(problem.hi), box,
-        np.ascontiguousarray(root.LD), np.ascontiguousarray(root.P), info.lattice_axes(), info.blocks, info.pairs, float(info.noise_var),
+        np.ascontiguousarray(root.LD), np.ascontiguousarray(root.P), info.axes, info.blocks, info.pairs, float(info.noise_var),
         float(info.out_scale), 0.5 / (info.lengthscale * info.lengthscale), float(info.signal_var),
         bool(problem.condition_on_path), table, tlo, tsp, tn, D,
     )
