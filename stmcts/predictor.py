@@ -47,9 +47,9 @@ _KERNEL: list = []
 def _compiled():
     if not _KERNEL:
         try:
-            from stmcts.planners.core import median_shift_splat
+            from stmcts.planners.core import splat
 
-            _KERNEL.append(median_shift_splat)
+            _KERNEL.append(splat)
         except Exception:  # noqa: BLE001 - no Numba: the reference
             _KERNEL.append(None)
     return _KERNEL[0]

@@ -26,10 +26,12 @@ is cached on disk (Numba's ``cache=True``); later imports load it in well under 
 from __future__ import annotations
 
 import math
+import os
+from contextlib import contextmanager
 
 import numpy as np
 from numba import njit
-from numba.np.random.random_methods import random_interval  # what Generator.shuffle draws with
+from numba.np.random.random_methods import buffered_bounded_lemire_uint32, random_interval  # what Generator.integers, shuffle draw with
 
 DEPTH0 = 4  # edges of conditioning reserved per node at first (trees of the paper's budget are 3-5 deep);
 # widened (doubled) when a tree goes deeper
@@ -37,6 +39,7 @@ DEPTH0 = 4  # edges of conditioning reserved per node at first (trees of the pap
 UCB1, PARETO_UCB = 0, 1
 FINAL_FRONT, FINAL_MOST_VISITED, FINAL_BEST_MEAN = 0, 1, 2
 NAN = np.nan
+ZERO = np.int64(0)
 # Every function of the core: cached on disk; divisions without Python's zero-division checks
 # (no denominator here can be zero); the helpers without the wrappers that would make them
 # callable from Python. For the compile's sake (19 -> 14 s) the core also copies with loops
@@ -44,7 +47,30 @@ NAN = np.nan
 # starts counters that it passes on as np.int64(0), not 0 (a literal argument compiles the
 # callee a second time).
 _jit = njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
+_inline = njit(inline="always", cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)  # one call site
 _entry = njit(cache=True, error_model="numpy", no_cfunc_wrapper=True)
+
+#: LLVM's optimisation level while the core compiles, unless NUMBA_OPT is set: at -O2 the compile
+#: is about 1.5 s shorter than at Numba's default -O3, and the search as fast (docs/speed.md).
+#: Without fast-math LLVM keeps IEEE arithmetic at every level: the same bits, tested.
+COMPILE_OPT = 2
+
+
+@contextmanager
+def _compiling():
+    """numba.config.OPT = COMPILE_OPT inside (Numba reads it for each pass manager it builds, so
+    a compile inside uses it; a load from the cache is unaffected), restored after."""
+    from numba.core import config
+
+    if "NUMBA_OPT" in os.environ:
+        yield
+        return
+    previous = config.OPT
+    config.OPT = type(previous)(COMPILE_OPT)
+    try:
+        yield
+    finally:
+        config.OPT = previous
 
 
 @_jit
@@ -57,6 +83,63 @@ def _shuffle(rng, a, n):
             t = a[i]
             a[i] = a[j]
             a[j] = t
+
+
+# Every array comes from one of these (one call site of np.empty per kind): Numba compiles an
+# overload such as np.zeros, np.full or Generator.integers again at each call site, ~0.1 s each.
+
+
+@_jit
+def _ints(n, value):
+    out = np.empty(n, np.int64)
+    for i in range(n):
+        out[i] = value
+    return out
+
+
+@_jit
+def _int_table(a, b):
+    out = np.empty((a, b), np.int64)
+    for i in range(a):
+        for j in range(b):
+            out[i, j] = 0
+    return out
+
+
+@_jit
+def _flags(n):
+    out = np.empty(n, np.bool_)
+    for i in range(n):
+        out[i] = False
+    return out
+
+
+@_jit
+def _floats(n):
+    return np.empty(n)
+
+
+@_jit
+def _table(a, b, value):
+    out = np.empty((a, b))
+    for i in range(a):
+        for j in range(b):
+            out[i, j] = value
+    return out
+
+
+@_jit
+def _cube(a, b, c):
+    return np.empty((a, b, c))
+
+
+@_jit
+def _draw(rng, n):
+    """rng.integers(0, n) for 1 <= n < 2**32, as NumPy draws it (no draw for n = 1; else Lemire's
+    bounded 32-bit method), without compiling Numba's Generator.integers (0.6 s)."""
+    if n <= 1:
+        return np.int64(0)
+    return np.int64(buffered_bounded_lemire_uint32(rng.bit_generator, np.int64(n - 1)))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -123,10 +206,12 @@ def _hotspot_mean(table, lo, spacing, n, X, m):
     for j in range(m):
         u = (X[j, 0] - lo) / spacing
         v = (X[j, 1] - lo) / spacing
-        u = min(max(u, 0.0), n - 1.0)
-        v = min(max(v, 0.0), n - 1.0)
-        i0 = min(int(u), n - 2)
-        j0 = min(int(v), n - 2)
+        u = 0.0 if u < 0.0 else (n - 1.0 if u > n - 1.0 else u)  # (no min/max/int: each compiles)
+        v = 0.0 if v < 0.0 else (n - 1.0 if v > n - 1.0 else v)
+        i0 = np.int64(u)
+        j0 = np.int64(v)
+        i0 = n - 2 if i0 > n - 2 else i0
+        j0 = n - 2 if j0 > n - 2 else j0
         fu, fv = u - i0, v - j0
         c = j0 * (n - 1) + i0
         total += table[c, 0] + table[c, 1] * fu + table[c, 2] * fv + table[c, 3] * fu * fv
@@ -154,7 +239,8 @@ def _cholesky(B, m, L):
     scale = 0.0
     for i in range(m):
         scale += B[i, i]
-    scale = max(scale / max(m, 1), 1e-300)
+    scale = scale / m if m > 1 else scale
+    scale = scale if scale > 1e-300 else 1e-300
     for jitter in (0.0, 1e-12, 1e-10, 1e-8, 1e-6, 1e-4):
         ok = True
         for i in range(m):
@@ -212,7 +298,7 @@ def _tri_inv(L, m, out):
 @_jit
 def _arv_of(S, m, noise, out_scale, Lw, Xw):
     """tr(S B^{-1} S)/m · out_scale with B = S + σ² I (Eq. 4), ≥ 0."""
-    B = np.empty((m, m))
+    B = _table(m, m, 0.0)
     for i in range(m):
         for j in range(m):
             B[i, j] = S[i, j]
@@ -223,7 +309,8 @@ def _arv_of(S, m, noise, out_scale, Lw, Xw):
     for i in range(m):
         for j in range(m):
             total += S[i, j] * Xw[i, j]
-    return max(total / m * out_scale, 0.0)
+    arv = total / m * out_scale
+    return arv if arv > 0.0 else 0.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -254,8 +341,8 @@ def _data_kernel(Pd, axes, X, m, inv2l2, sf2, out):
     if n == 0:
         _kernel(Pd, Pd.shape[0], X, m, inv2l2, sf2, out)
         return
-    ex = np.empty((n, m))
-    ey = np.empty((n, m))
+    ex = _table(n, m, 0.0)
+    ey = _table(n, m, 0.0)
     for i in range(n):
         for c in range(m):
             dx = axes[0, i] - X[c, 0]
@@ -275,12 +362,15 @@ def _project(cond_nodes, nc, m_of, Hbuf, Xbuf, LD, Pd, axes, X, m, inv2l2, sf2, 
     returns a (the number of path points)."""
     nD = Pd.shape[0]
     q = LD.shape[0]
-    Km = np.empty((nD, m))
+    Km = _table(nD, m, 0.0)
     _data_kernel(Pd, axes, X, m, inv2l2, sf2, Km)
-    Vm = LD @ Km
-    for r in range(q):
+    for r in range(q):  # VD = L_D^{-1} Km, k in order
         for c in range(m):
-            VD[r, c] = Vm[r, c]
+            VD[r, c] = 0.0
+        for k in range(nD):
+            h = LD[r, k]
+            for c in range(m):
+                VD[r, c] += h * Km[k, c]
     a = np.int64(0)
     for b in range(nc):
         u = cond_nodes[b]
@@ -344,7 +434,7 @@ def _minus_gram(U, V, rows, mu, mv, out):
 def _snap(U, n, D, tol, out):
     """stmcts.pareto.snap_ties for n rows of U (n, D) into out."""
     for d in range(D):
-        order = np.empty(n, np.int64)
+        order = _ints(n, ZERO)
         cnt = 0
         for i in range(n):
             if U[i, d] == U[i, d]:
@@ -374,7 +464,7 @@ def _snap(U, n, D, tol, out):
 def _front2(U, n, keep):
     """Sorted indices of the non-dominated rows of U (n, 2), ties all kept (pareto._sweep_2d);
     NaN rows dropped. Returns the count written into keep."""
-    order = np.empty(n, np.int64)
+    order = _ints(n, ZERO)
     cnt = 0
     for i in range(n):
         if U[i, 0] == U[i, 0] and U[i, 1] == U[i, 1]:
@@ -434,9 +524,11 @@ def _spans(lo, hi, edges, depth, D, tol, floor, out_lo, out_span):
         l, h = lo[depth, i], hi[depth, i]
         s = h - l
         if tol > 0.0:
-            s = max(s, tol * max(abs(l), abs(h)))
+            t = tol * (abs(l) if abs(l) > abs(h) else abs(h))
+            s = t if t > s else s
         if floor[i] > 0.0:
-            s = max(s, floor[i] * edges[depth])
+            t = floor[i] * edges[depth]
+            s = t if t > s else s
         out_lo[i] = l
         out_span[i] = s
 
@@ -456,10 +548,14 @@ def _scaled_means(kids, nk, returns, visits, D, lo_d, span, out):
 # ---------------------------------------------------------------------------------------------
 
 
-@_jit
-def _rollout(rng, node, rd, D, G, N, poses, parent, cnode, m_of, local, counts, lo, hi, reach, def_box, box, Hbuf, Xbuf, LD, Pd, axes, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale, table, tlo, tspacing, tn, ends, work):
+@_inline
+def _rollout(rng, node, rd, D, G, N, tree, lib, data, hot, work):
     """`rd` random valid primitives from node, their rewards added into G (PathProblem.rollout,
     the same draws); returns whether a point fell outside the anchors' box."""
+    poses, parent, cnode, m_of, Hbuf, Xbuf = tree
+    local, counts, ends, lo, hi, reach, def_box, box = lib
+    LD, Pd, axes, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale = data
+    table, tlo, tspacing, tn = hot
     valid, acts, place_scratch, X2, chain, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose = work
     q = LD.shape[0]
     outside = False
@@ -477,7 +573,7 @@ def _rollout(rng, node, rd, D, G, N, poses, parent, cnode, m_of, local, counts, 
         na = _nonzero(valid, acts)
         if na == 0:
             break
-        a = acts[rng.integers(0, na)]
+        a = acts[_draw(rng, na)]
         m = counts[a]
         _place(local[a], m, poses[cur], X2)
         if def_box:
@@ -558,61 +654,65 @@ def search_core(
     N = iterations + 1
     q = LD.shape[0]
     dmax = iterations + 1 + rollout_depth if horizon <= 0 else horizon
-    rmax = max(rollout_depth, horizon, 1)  # the longest rollout
+    rmax = rollout_depth if rollout_depth > horizon else horizon  # the longest rollout
+    rmax = rmax if rmax > 1 else 1
     NN = N + rmax + 1
     amax = M * (dmax + rmax + 2)
-    parent = np.full(NN, -1, np.int64)
-    depth = np.zeros(NN, np.int64)
-    visits = np.zeros(NN, np.int64)
-    action = np.full(NN, -1, np.int64)
-    cnode = np.zeros(NN, np.int64)  # the node whose chain is this node's conditioning (0: none)
-    m_of = np.zeros(NN, np.int64)
-    returns = np.zeros((N, D))
-    edge = np.zeros((N, D))
-    kids = np.zeros((N, K), np.int64)
-    nkids = np.zeros(N, np.int64)
-    untried = np.zeros((N, K), np.int64)
-    nuntried = np.zeros(N, np.int64)
-    has_valid = np.zeros(N, np.bool_)
-    poses = np.zeros((NN, 3))
-    Hbuf = np.empty((NN, M, q + M * (min(dmax, DEPTH0) + rmax + 2)))  # widened as the tree deepens
-    Xbuf = np.empty((NN, M, 2))
-    lo_d = np.full((dmax + 2, D), np.inf)
-    hi_d = np.full((dmax + 2, D), -np.inf)
-    edges = np.zeros(dmax + 2, np.int64)
+    parent = _ints(NN, np.int64(-1))
+    depth = _ints(NN, ZERO)
+    visits = _ints(NN, ZERO)
+    action = _ints(NN, np.int64(-1))
+    cnode = _ints(NN, ZERO)  # the node whose chain is this node's conditioning (0: none)
+    m_of = _ints(NN, ZERO)
+    returns = _table(N, D, 0.0)
+    edge = _table(N, D, 0.0)
+    kids = _int_table(N, K)
+    nkids = _ints(N, ZERO)
+    untried = _int_table(N, K)
+    nuntried = _ints(N, ZERO)
+    has_valid = _flags(N)
+    poses = _table(NN, np.int64(3), 0.0)
+    Hbuf = _cube(NN, M, q + M * ((dmax if dmax < DEPTH0 else DEPTH0) + rmax + 2))  # widened as the tree deepens
+    Xbuf = _cube(NN, M, np.int64(2))
+    lo_d = _table(dmax + 2, D, np.inf)
+    hi_d = _table(dmax + 2, D, -np.inf)
+    edges = _ints(dmax + 2, ZERO)
     # work arrays
-    valid = np.zeros(K, np.bool_)
-    acts = np.empty(K, np.int64)
-    place_scratch = np.empty((M, 2))
-    X = np.empty((M, 2))
-    X2 = np.empty((M, 2))
-    Pp = np.empty((amax, 2))
-    Kp = np.empty((amax, M))
-    VD = np.empty((q, M))
-    VA = np.empty((amax, M))
-    VDb = np.empty((q, M))
-    VAb = np.empty((amax, M))
-    Bb = np.empty((M, M))
-    S = np.empty((M, M))
-    B = np.empty((M, M))
-    Lw = np.zeros((M, M))
-    Xw = np.empty((M, M))
-    Ls = np.zeros((M, M))
-    Lsi = np.empty((M, M))
-    C = np.empty((M, M))
-    chain = np.empty(dmax + rmax + 4, np.int64)
-    r_vec = np.empty(D)
-    G = np.empty(D)
-    keep = np.empty(K, np.int64)
-    U = np.empty((K, D))
-    Us = np.empty((K, D))
-    u1 = np.empty(K)
-    lo_tmp = np.empty(D)
-    span_tmp = np.empty(D)
-    next_pose = np.empty(3)
+    valid = _flags(K)
+    acts = _ints(K, ZERO)
+    place_scratch = _table(M, np.int64(2), 0.0)
+    X = _table(M, np.int64(2), 0.0)
+    X2 = _table(M, np.int64(2), 0.0)
+    Pp = _table(amax, np.int64(2), 0.0)
+    Kp = _table(amax, M, 0.0)
+    VD = _table(q, M, 0.0)
+    VA = _table(amax, M, 0.0)
+    VDb = _table(q, M, 0.0)
+    VAb = _table(amax, M, 0.0)
+    Bb = _table(M, M, 0.0)
+    S = _table(M, M, 0.0)
+    B = _table(M, M, 0.0)
+    Lw = _table(M, M, 0.0)
+    Xw = _table(M, M, 0.0)
+    Ls = _table(M, M, 0.0)
+    Lsi = _table(M, M, 0.0)
+    C = _table(M, M, 0.0)
+    chain = _ints(dmax + rmax + 4, ZERO)
+    r_vec = _floats(D)
+    G = _floats(D)
+    keep = _ints(K, ZERO)
+    U = _table(K, D, 0.0)
+    Us = _table(K, D, 0.0)
+    u1 = _floats(K)
+    lo_tmp = _floats(D)
+    span_tmp = _floats(D)
+    next_pose = _floats(np.int64(3))
     outside = False
 
     def_box = box[2] > 0.0
+    lib = (local, counts, ends, lo, hi, reach, def_box, box)  # what the rollout takes, in four tuples
+    data = (LD, Pd, axes, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale)
+    hot = (table, tlo, tspacing, tn)
 
     # root
     for i in range(3):
@@ -637,7 +737,7 @@ def search_core(
             d = depth[node] + 1
             _spans(lo_d, hi_d, edges, d, D, tol, floor, lo_tmp, span_tmp)
             _scaled_means(kids[node], nk, returns, visits, D, lo_tmp, span_tmp, U)
-            ln_n = math.log(max(float(visits[node]), 1.0))
+            ln_n = math.log(float(visits[node]) if visits[node] > 1 else 1.0)
             if selection == UCB1:
                 for t in range(nk):
                     u1[t] = U[t, 0] + exploration * math.sqrt(2.0 * ln_n / visits[kids[node, t]])
@@ -653,12 +753,13 @@ def search_core(
                     nb = _front2(Us, nk, keep)
                 else:
                     nb = _front2(U, nk, keep)
-            pick = keep[rng.integers(0, nb)] if nb > 1 else keep[0]
+            pick = keep[_draw(rng, nb)] if nb > 1 else keep[0]
             node = kids[node, pick]
         # the conditioning rows of the child and of its rollout's states must fit
         need = q + M * (depth[node] + rmax + 3)
         if need > Hbuf.shape[2]:
-            Hbuf = _widen(Hbuf, max(need, q + 2 * (Hbuf.shape[2] - q)))
+            wider = q + 2 * (Hbuf.shape[2] - q)
+            Hbuf = _widen(Hbuf, need if need > wider else wider)
         # 2. expansion
         if nuntried[node] > 0:
             nuntried[node] -= 1
@@ -717,14 +818,13 @@ def search_core(
         if depth[node] > max_depth:
             max_depth = depth[node]
         # 3. simulation
-        rd = rollout_depth if horizon <= 0 else max(0, horizon - depth[node])
+        rd = rollout_depth if horizon <= 0 else (horizon - depth[node] if horizon > depth[node] else 0)
         for i in range(D):
             G[i] = 0.0
         if rd > 0:
             work = (valid, acts, place_scratch, X2, chain, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose)
-            if _rollout(rng, node, rd, D, G, N, poses, parent, cnode, m_of, local, counts, lo, hi, reach, def_box, box,
-                        Hbuf, Xbuf, LD, Pd, axes, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale,
-                        table, tlo, tspacing, tn, ends, work):
+            tree = (poses, parent, cnode, m_of, Hbuf, Xbuf)
+            if _rollout(rng, node, rd, D, G, N, tree, lib, data, hot, work):
                 outside = True
         # 4. backpropagation
         nedges = rd
@@ -750,9 +850,9 @@ def search_core(
 
     # final action
     nk = nkids[0]
-    child_means = np.full((K, D), NAN)
-    child_visits = np.zeros(K, np.int64)
-    child_rewards = np.full((K, D), NAN)
+    child_means = _table(K, D, NAN)
+    child_visits = _ints(K, ZERO)
+    child_rewards = _table(K, D, NAN)
     for t in range(nk):
         c = kids[0, t]
         child_visits[action[c]] = visits[c]
@@ -767,12 +867,12 @@ def search_core(
             any_floor = True
     _spans(lo_d, hi_d, edges, np.int64(1), D, tol, floor, lo_tmp, span_tmp)
     _scaled_means(kids[0], nk, returns, visits, D, lo_tmp, span_tmp, U)
-    raw = np.empty((nk, D))
+    raw = _table(nk, D, 0.0)
     for t in range(nk):
         c = kids[0, t]
         for i in range(D):
             raw[t, i] = returns[c, i] / visits[c]
-    front = np.empty(K, np.int64)
+    front = _ints(K, ZERO)
     if tol > 0.0 or any_floor:
         if D == 2:
             _snap(U, nk, D, tol, Us)
@@ -796,7 +896,7 @@ def search_core(
     elif final == FINAL_MOST_VISITED:
         mv = 0
         for t in range(nk):
-            mv = max(mv, visits[kids[0, t]])
+            mv = visits[kids[0, t]] if visits[kids[0, t]] > mv else mv
         nb = 0
         for t in range(nk):
             if visits[kids[0, t]] == mv:
@@ -814,7 +914,7 @@ def search_core(
                     s += U[t, i]
                 u1[t] = s
             nb = _top(u1, nk, tol, keep)
-    pick = keep[rng.integers(0, nb)]
+    pick = keep[_draw(rng, nb)]
     return action[kids[0, pick]], nf, n_nodes, max_depth, child_means, child_visits, child_rewards, outside
 
 
@@ -822,7 +922,7 @@ def search_core(
 def _widen(Hbuf, width):
     """Hbuf with room for `width` columns per row, the rows kept."""
     n, m, w = Hbuf.shape
-    out = np.empty((n, m, width))
+    out = _cube(n, m, width)
     for i in range(n):
         for j in range(m):
             for c in range(w):
@@ -844,12 +944,12 @@ def _extend_block(S, m, noise, VD, q, VA, npath, chain, nc, m_of, Hbuf, slot, Ls
     _cholesky(B, m, Ls)
     _tri_inv(Ls, m, Lsi)
     width = q + npath
-    VtL = np.zeros((m, width))
+    VtL = _table(m, width, 0.0)
     for i in range(m):  # data columns: VD^T
         for r in range(q):
             VtL[i, r] = VD[r, i]
     # VA^T [G, H_A], block by block of the chain
-    acc = np.empty(width)
+    acc = _floats(width)
     row = 0
     for b in range(nc):
         u = chain[b]
@@ -892,10 +992,10 @@ def median_shift_splat(field, velocity, spacing, med, out):
     set to the median; covered cells get max(acc / wsum, med)."""
     ny, nx = field.shape
     size = ny * nx
-    acc = np.zeros(size)
-    wsum = np.zeros(size)
-    ta = np.empty(size)
-    tw = np.empty(size)
+    acc = _table(np.int64(1), size, 0.0)[0]
+    wsum = _table(np.int64(1), size, 0.0)[0]
+    ta = _floats(size)
+    tw = _floats(size)
     for p in range(4):
         di = p % 2
         dj = p // 2
@@ -921,8 +1021,8 @@ def median_shift_splat(field, velocity, spacing, med, out):
                     w = (1 - fu) * fv
                 else:
                     w = fu * fv
-                ii = int(i0) + di
-                jj = int(j0) + dj
+                ii = i0 + di
+                jj = j0 + dj
                 if 0 <= ii < nx and 0 <= jj < ny:
                     f = jj * nx + ii
                     ta[f] += w * val
@@ -997,20 +1097,27 @@ def search(problem, pose, params, rng):
     horizon = params.horizon_edges() if params.backup is Backup.horizon else -1  # -1: the sum backup
     final = {FinalRule.pareto_front: FINAL_FRONT, FinalRule.most_visited: FINAL_MOST_VISITED,
              FinalRule.best_mean: FINAL_BEST_MEAN}[params.final]
-    out = search_core(
-        rng, np.asarray(pose, dtype=float), int(params.iterations), int(params.rollout_depth),
-        UCB1 if params.selection is Selection.ucb1 else PARETO_UCB, final, float(params.exploration), int(horizon),
-        float(params.tie_tolerance), floor,
-        np.ascontiguousarray(lib.points), np.asarray(lib.counts, dtype=np.int64), np.ascontiguousarray(lib.ends),
-        float(lib.reach), float(problem.lo), float(problem.hi), box,
-        np.ascontiguousarray(root.LD), np.ascontiguousarray(root.P), info.axes, info.blocks, info.pairs, float(info.noise_var),
-        float(info.out_scale), 0.5 / (info.lengthscale * info.lengthscale), float(info.signal_var),
-        bool(problem.condition_on_path), table, tlo, tsp, tn, D,
-    )
+    with _compiling():
+        out = search_core(
+            rng, np.asarray(pose, dtype=float), int(params.iterations), int(params.rollout_depth),
+            UCB1 if params.selection is Selection.ucb1 else PARETO_UCB, final, float(params.exploration), int(horizon),
+            float(params.tie_tolerance), floor,
+            np.ascontiguousarray(lib.points), np.asarray(lib.counts, dtype=np.int64), np.ascontiguousarray(lib.ends),
+            float(lib.reach), float(problem.lo), float(problem.hi), box,
+            np.ascontiguousarray(root.LD), np.ascontiguousarray(root.P), info.axes, info.blocks, info.pairs, float(info.noise_var),
+            float(info.out_scale), 0.5 / (info.lengthscale * info.lengthscale), float(info.signal_var),
+            bool(problem.condition_on_path), table, tlo, tsp, tn, D,
+        )
     action, front_size, nodes, max_depth, means, visits, rewards, outside = out
     if outside:
         raise OutsideAnchors("the tree left the anchors' box")
     return SearchResult(int(action), int(front_size), int(params.iterations), int(nodes), int(max_depth), means, visits, rewards)
+
+
+def splat(field, velocity, spacing, med, out) -> None:
+    """:func:`median_shift_splat`, compiled (on first use) as the search is."""
+    with _compiling():
+        median_shift_splat(field, velocity, spacing, med, out)
 
 
 def warm_up() -> float:
@@ -1034,7 +1141,7 @@ def warm_up() -> float:
     X = rng.uniform(-10, 10, (300, 2))
     grid = Grid(-20, 20, 1.0)
     field = np.zeros(grid.shape)
-    median_shift_splat(np.ones((3, 3)), np.zeros((3, 3, 2)), 1.0, 0.5, np.zeros((3, 3)))
+    splat(np.ones((3, 3)), np.zeros((3, 3, 2)), 1.0, 0.5, np.zeros((3, 3)))
     for n in (20, 300):
         gp = GaussianProcess().fit(X[:n], rng.standard_normal(n))
         info = PathInformation(gp, lib, centre=np.zeros(2), compress_above=256)
