@@ -228,7 +228,10 @@ def test_the_rank_truncation_of_the_compressed_data_loses_at_most_its_tolerance(
     centre = np.array([3.0, -2.0])
     Z, R = compress(gp, centre)
     Z0, R0 = compress(gp, centre, rank_tol=0.0)
-    assert np.array_equal(Z, Z0) and R0.shape[0] == Z.shape[0] and R.shape[0] < 0.6 * R0.shape[0]
+    # R0: every direction the data's Gram matrix has (its numerical rank); R: fewer, and far
+    # fewer than the anchors
+    assert np.array_equal(Z, Z0) and R0.shape[1] == R.shape[1] == Z.shape[0]
+    assert R.shape[0] < R0.shape[0] and R.shape[0] < 0.6 * Z.shape[0]
     Xs = centre + rng.uniform(-20, 20, (2000, 2))
     K = se_kernel(Z, Xs, gp.lengthscale, gp.signal_var)
     V, V0 = R @ K, R0 @ K
