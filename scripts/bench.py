@@ -167,7 +167,8 @@ def bench_missions(quick: bool, tmp: Path) -> None:
     # Long memories: every sample kept, and the spatiotemporal models with 30 steps of memory
     base = walls["mpts"]
     for name, args in (("model.window=null", ["model.window=null"]), ("model=transport (30 steps)", ["model=transport"]),
-                       ("model=spacetime", ["model=spacetime"])):
+                       ("model=spacetime (6 steps)", ["model=spacetime"]),
+                       ("model=spacetime (30 steps)", ["model=spacetime", "model.time_lengthscale=10"])):
         r = mission_subprocess(["planner=mpts", "seed=0", *args, *steps], tmp)
         row("memory", f"mpts {name} mission wall time{' (10 steps)' if quick else ''}", r["wall"], "s",
             f"{r['wall'] / base:.2f} x the window model's; peak RSS {r['rss']:.0f} MB")

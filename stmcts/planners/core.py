@@ -19,7 +19,7 @@ Layout of the tree (node 0 is the root, one node per iteration):
   Hbuf[i, :m_i, :q + a_i] (q data rows' columns, :func:`_extend_block`) and its points Xbuf[i, :m_i]; the full conditioning is read by
   walking up the tree.
 
-The compile takes about 14 s once (see the module's first comment for what it cost before) and
+The compile takes about 11 s once (see the module's first comment for what it cost before) and
 is cached on disk (Numba's ``cache=True``); later imports load it in well under a second.
 """
 
@@ -42,10 +42,12 @@ NAN = np.nan
 ZERO = np.int64(0)
 # Every function of the core: cached on disk; divisions without Python's zero-division checks
 # (no denominator here can be zero); the helpers without the wrappers that would make them
-# callable from Python. For the compile's sake (19 -> 14 s) the core also copies with loops
-# rather than slice assignments (each kind of which compiles Numba's broadcasting, ~2 s), and
-# starts counters that it passes on as np.int64(0), not 0 (a literal argument compiles the
-# callee a second time).
+# callable from Python. For the compile's sake (19 -> 11 s, docs/speed.md) the core also copies
+# with loops rather than slice assignments (each kind of which compiles Numba's broadcasting,
+# ~2 s), passes np.int64(0), not 0, for a counter (a literal argument compiles the callee a second
+# time), allocates through one helper per kind of array and calls no NumPy function or builtin
+# that Numba implements as an overload (each compiled again at every call site), and inlines
+# the rollout, its one call site.
 _jit = njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 _inline = njit(inline="always", cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)  # one call site
 _entry = njit(cache=True, error_model="numpy", no_cfunc_wrapper=True)
@@ -698,7 +700,6 @@ def search_core(
     Lsi = _table(M, M, 0.0)
     C = _table(M, M, 0.0)
     chain = _ints(dmax + rmax + 4, ZERO)
-    r_vec = _floats(D)
     G = _floats(D)
     keep = _ints(K, ZERO)
     U = _table(K, D, 0.0)
