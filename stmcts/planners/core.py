@@ -46,8 +46,8 @@ ZERO = np.int64(0)
 # with loops rather than slice assignments (each kind of which compiles Numba's broadcasting,
 # ~2 s), passes np.int64(0), not 0, for a counter (a literal argument compiles the callee a second
 # time), allocates through one helper per kind of array and calls no NumPy function or builtin
-# that Numba implements as an overload (each compiled again at every call site), and inlines
-# the rollout, its one call site.
+# that Numba implements as an overload (each compiled again at every call site) but the data
+# product's BLAS, and inlines the rollout, its one call site.
 _jit = njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 _inline = njit(inline="always", cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)  # one call site
 _entry = njit(cache=True, error_model="numpy", no_cfunc_wrapper=True)
@@ -366,13 +366,10 @@ def _project(cond_nodes, nc, m_of, Hbuf, Xbuf, LD, Pd, axes, X, m, inv2l2, sf2, 
     q = LD.shape[0]
     Km = _table(nD, m, 0.0)
     _data_kernel(Pd, axes, X, m, inv2l2, sf2, Km)
-    for r in range(q):  # VD = L_D^{-1} Km, k in order
+    Vm = LD @ Km  # BLAS: a loop (cheaper to compile by 0.5 s) took 3x as long with compressed data
+    for r in range(q):
         for c in range(m):
-            VD[r, c] = 0.0
-        for k in range(nD):
-            h = LD[r, k]
-            for c in range(m):
-                VD[r, c] += h * Km[k, c]
+            VD[r, c] = Vm[r, c]
     a = np.int64(0)
     for b in range(nc):
         u = cond_nodes[b]
