@@ -83,18 +83,33 @@ def mid_mission_state(cfg: Config, seed: int = 0):
     return planner, gp, pose
 
 
-def iterations_per_second(cfg: Config, repeats: int, generic_rollout: bool = False, core: str | None = None) -> float:
+def long_memory_gp(pose: np.ndarray, n: int = 1000, seed: int = 0) -> GaussianProcess:
+    """A GP of n samples along a wandering track centred on the pose, as a long-memory model
+    holds them (30 steps of the default mission's): its search runs on compressed data."""
+    rng = np.random.default_rng(seed)
+    heading = np.cumsum(rng.normal(0, 0.3, n))
+    X = np.cumsum(0.4 * np.column_stack([np.cos(heading), np.sin(heading)]), axis=0)
+    X += pose[:2] - X.mean(axis=0)
+    y = hotspot_density(X, np.array([0.0, -50.0])) + 1e-5 * rng.standard_normal(n)
+    return GaussianProcess().fit(X, y)
+
+
+def iterations_per_second(cfg: Config, repeats: int, generic_rollout: bool = False, core: str | None = None,
+                          long_memory: bool = False) -> float:
     """Iterations per second of whole decisions (reward set-up included), median of repeats.
 
     generic_rollout: roll out with RandomRollout's loop, which builds and evaluates every state
     it passes: the in-run baseline of the Python search. core: 'python' or 'compiled' (the
-    planner's default if None).
+    planner's default if None). long_memory: the decision's GP holds 1,000 samples
+    (:func:`long_memory_gp`), compressed onto the anchors.
     """
     if core is not None:
         import dataclasses
 
         cfg = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, core=core))
     planner, gp, pose = mid_mission_state(cfg)
+    if long_memory:
+        gp = long_memory_gp(pose)
     rng = np.random.default_rng(1)
     view = View(gp, pose, 0, 2)
 
@@ -121,6 +136,8 @@ def bench_search(quick: bool) -> None:
         row("search", f"{kind} iterations/s (200 it, 11 prims, rollout 2)", iterations_per_second(planner_cfg(kind), reps), "it/s",
             "one decision incl. reward set-up; the compiled core")
     fast = ROWS[-1]["value"]
+    row("search", "mpts iterations/s, 1,000 samples (compressed)", iterations_per_second(planner_cfg("mpts"), reps, long_memory=True),
+        "it/s", "one decision on a long-memory model's data, compressed onto 169 anchors")
     ref = iterations_per_second(planner_cfg("mpts"), reps, core="python")
     row("search", "mpts iterations/s, the Python search (reference)", ref, "it/s", "the same decision, core=python")
     row("search", "mpts: compiled / Python search", fast / ref, "x", "same decisions and visit counts (tests/test_core.py)")
