@@ -277,7 +277,9 @@ def _gram_root(G: np.ndarray) -> np.ndarray:
     """R (k, r) with R^T R = G for a PSD Gram matrix G = W^T W (r, r), by LAPACK's pivoted
     Cholesky (dpstrf), stopped where the remaining pivots fall below r·ε·max diag(G): as
     accurate as the R of W's QR (both hold R^T R to O(ε |W|²)) for a fifth of the time at
-    n = 1,000 samples (0.6 against 3.1 ms)."""
+    n = 1,000 samples (0.6 ms with forming W^T W, against 3.1 ms)."""
+    if not np.all(np.isfinite(G)):  # dpstrf would call it rank 0: no data
+        raise ValueError("compress: the data's Gram matrix is not finite")
     U, piv, rank, info = dpstrf(G, lower=0)
     if info < 0:
         raise np.linalg.LinAlgError(f"dpstrf: argument {-info} is invalid")

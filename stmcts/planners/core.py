@@ -242,7 +242,7 @@ def _cholesky(B, m, L):
     for i in range(m):
         scale += B[i, i]
     scale = scale / m if m > 1 else scale
-    scale = scale if scale > 1e-300 else 1e-300
+    scale = 1e-300 if scale < 1e-300 else scale
     for jitter in (0.0, 1e-12, 1e-10, 1e-8, 1e-6, 1e-4):
         ok = True
         for i in range(m):
@@ -312,7 +312,7 @@ def _arv_of(S, m, noise, out_scale, Lw, Xw):
         for j in range(m):
             total += S[i, j] * Xw[i, j]
     arv = total / m * out_scale
-    return arv if arv > 0.0 else 0.0
+    return 0.0 if arv < 0.0 else arv  # max(arv, 0.0), NaN kept as the reference keeps it
 
 
 # ---------------------------------------------------------------------------------------------
@@ -523,7 +523,7 @@ def _spans(lo, hi, edges, depth, D, tol, floor, out_lo, out_span):
         l, h = lo[depth, i], hi[depth, i]
         s = h - l
         if tol > 0.0:
-            t = tol * (abs(l) if abs(l) > abs(h) else abs(h))
+            t = tol * (abs(h) if abs(h) > abs(l) else abs(l))  # as max(|l|, |h|)
             s = t if t > s else s
         if floor[i] > 0.0:
             t = floor[i] * edges[depth]
