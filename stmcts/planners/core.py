@@ -53,8 +53,9 @@ _inline = njit(inline="always", cache=True, error_model="numpy", no_cpython_wrap
 _entry = njit(cache=True, error_model="numpy", no_cfunc_wrapper=True)
 
 #: LLVM's optimisation level while the core compiles, unless NUMBA_OPT is set: at -O2 the compile
-#: is about 1.5 s shorter than at Numba's default -O3, and the search as fast (docs/speed.md).
-#: Without fast-math LLVM keeps IEEE arithmetic at every level: the same bits, tested.
+#: is about 1.5 s shorter than at Numba's default -O3, a decision 1-3% slower (docs/speed.md).
+#: Without fast-math LLVM keeps IEEE arithmetic at every level: the same bits, checked on whole
+#: missions.
 COMPILE_OPT = 2
 
 
