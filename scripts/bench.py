@@ -170,6 +170,8 @@ def mission_subprocess(overrides: list[str], tmp: Path, exe: list[str] | None = 
 
 def bench_missions(quick: bool, tmp: Path) -> None:
     steps = ["mission.steps=10"] if quick else []
+    # compiled (or loaded) before the first timed mission, so that no mission pays for a compile
+    subprocess.run([sys.executable, "-m", "stmcts.planners.core"], check=True, capture_output=True)
     walls = {}
     for kind in ("uct", "pareto", "mpts"):
         r = mission_subprocess([f"planner={kind}", "seed=0", *steps], tmp)
@@ -181,14 +183,22 @@ def bench_missions(quick: bool, tmp: Path) -> None:
         row("mission", f"{kind} peak RSS", r["rss"], "MB")
     for kind in ("uct", "pareto"):
         row("mission", f"{kind} wall / mpts wall", walls[kind] / walls["mpts"], "x")
-    # Long memories: every sample kept, and the spatiotemporal models with 30 steps of memory
-    base = walls["mpts"]
+    # Long memories: every sample kept, and the spatiotemporal models, against the window model's
+    # mission in pairs (window, then the long memory; 3 pairs, the median ratio: the machine drifts)
+    pairs = 1 if quick else 3
     for name, args in (("model.window=null", ["model.window=null"]), ("model=transport (30 steps)", ["model=transport"]),
                        ("model=spacetime (6 steps)", ["model=spacetime"]),
                        ("model=spacetime (30 steps)", ["model=spacetime", "model.time_lengthscale=10"])):
-        r = mission_subprocess(["planner=mpts", "seed=0", *args, *steps], tmp)
-        row("memory", f"mpts {name} mission wall time{' (10 steps)' if quick else ''}", r["wall"], "s",
-            f"{r['wall'] / base:.2f} x the window model's; peak RSS {r['rss']:.0f} MB")
+        runs, ratios = [], []
+        for _ in range(pairs):
+            base = mission_subprocess(["planner=mpts", "seed=0", *steps], tmp)["wall"]
+            runs.append(mission_subprocess(["planner=mpts", "seed=0", *args, *steps], tmp))
+            ratios.append(runs[-1]["wall"] / base)
+        wall = statistics.median(r["wall"] for r in runs)
+        row("memory", f"mpts {name} mission wall time{' (10 steps)' if quick else ''}", wall, "s",
+            f"median of {pairs}; peak RSS {max(r['rss'] for r in runs):.0f} MB")
+        row("memory", f"mpts {name} / the window model's mission", statistics.median(ratios), "x",
+            f"median of {pairs} pairs, each against a window mission run just before it")
 
 
 def bench_compile(tmp: Path) -> None:
