@@ -132,6 +132,12 @@ def _table(a, b, value):
 
 
 @_jit
+def _scratch(a, b):
+    """Uninitialised (a, b): for an array written in full before it is read."""
+    return np.empty((a, b))
+
+
+@_jit
 def _cube(a, b, c):
     return np.empty((a, b, c))
 
@@ -301,7 +307,7 @@ def _tri_inv(L, m, out):
 @_jit
 def _arv_of(S, m, noise, out_scale, Lw, Xw):
     """tr(S B^{-1} S)/m · out_scale with B = S + σ² I (Eq. 4), ≥ 0."""
-    B = _table(m, m, 0.0)
+    B = _scratch(m, m)
     for i in range(m):
         for j in range(m):
             B[i, j] = S[i, j]
@@ -344,8 +350,8 @@ def _data_kernel(Pd, axes, X, m, inv2l2, sf2, out):
     if n == 0:
         _kernel(Pd, Pd.shape[0], X, m, inv2l2, sf2, out)
         return
-    ex = _table(n, m, 0.0)
-    ey = _table(n, m, 0.0)
+    ex = _scratch(n, m)
+    ey = _scratch(n, m)
     for i in range(n):
         for c in range(m):
             dx = axes[0, i] - X[c, 0]
@@ -365,7 +371,7 @@ def _project(cond_nodes, nc, m_of, Hbuf, Xbuf, LD, Pd, axes, X, m, inv2l2, sf2, 
     returns a (the number of path points)."""
     nD = Pd.shape[0]
     q = LD.shape[0]
-    Km = _table(nD, m, 0.0)
+    Km = _scratch(nD, m)
     _data_kernel(Pd, axes, X, m, inv2l2, sf2, Km)
     Vm = LD @ Km  # BLAS: a loop (cheaper to compile by 0.5 s) took 3x as long with compressed data
     for r in range(q):
