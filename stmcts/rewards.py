@@ -280,9 +280,7 @@ def _gram_root(G: np.ndarray) -> np.ndarray:
     n = 1,000 samples (0.6 ms with forming W^T W, against 3.1 ms)."""
     if not np.all(np.isfinite(G)):  # dpstrf would call it rank 0: no data
         raise ValueError("compress: the data's Gram matrix is not finite")
-    U, piv, rank, info = dpstrf(G, lower=0)
-    if info < 0:
-        raise np.linalg.LinAlgError(f"dpstrf: argument {-info} is invalid")
+    U, piv, rank, _ = dpstrf(G, lower=0)  # info 1: rank < r, as expected here
     R = np.zeros((rank, G.shape[0]))
     R[:, piv - 1] = np.triu(U[:rank])  # columns back in G's order: R^T R = G
     return R

@@ -212,3 +212,19 @@ def _sk_cov_ell(X, Xs, ell):
     k = ConstantKernel(SF2, "fixed") * RBF(ell, "fixed") + WhiteKernel(SN2, "fixed")
     _, cov = GaussianProcessRegressor(k, alpha=0.0, optimizer=None).fit(X, np.zeros(len(X))).predict(Xs, return_cov=True)
     return cov - SN2 * np.eye(len(Xs))
+
+
+def test_the_gram_root_reproduces_a_rank_deficient_gram_matrix():
+    """_gram_root (pivoted Cholesky) gives R with R^T R = W^T W for a W of rank 12 in 40
+    columns, with 12 rows: as the R of W's QR does (numpy's, the reference), in fewer rows."""
+    from stmcts.rewards import _gram_root
+
+    rng = np.random.default_rng(2)
+    W = rng.standard_normal((300, 12)) @ rng.standard_normal((12, 40))
+    G = W.T @ W
+    R = _gram_root(G)
+    Rq = np.linalg.qr(W, mode="r")
+    assert R.shape == (12, 40)
+    np.testing.assert_allclose(R.T @ R, Rq.T @ Rq, rtol=0, atol=1e-10 * np.abs(G).max())
+    with pytest.raises(ValueError, match="not finite"):
+        _gram_root(np.full((3, 3), np.nan))

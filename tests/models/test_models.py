@@ -215,6 +215,23 @@ def test_samples_grown_action_by_action_match_one_factorisation():
     np.testing.assert_array_equal(first, before)
 
 
+def test_samples_factorise_a_matrix_that_needs_jitter():
+    """Samples.factorise (LAPACK on the transposes) of a kernel matrix that is not positive
+    definite (repeated points, no noise) falls back to the jittered factor: L L^T equals K to
+    the jitter, L^{-1} is L's inverse, and both are lower triangular."""
+    from stmcts.models.samples import Samples
+
+    X = np.repeat(np.random.default_rng(6).uniform(-10, 10, (20, 2)), 2, axis=0)
+    K = se_kernel(X, X, 4.0, 1.0)
+    s = Samples(normalize_y=False)
+    s.append(X, np.zeros(40), 0)
+    s.factorise(K)
+    L, Linv = np.array(s.L), np.array(s.Linv)
+    assert np.array_equal(L, np.tril(L)) and np.array_equal(Linv, np.tril(Linv))
+    np.testing.assert_allclose(L @ L.T, K, atol=1e-5)
+    np.testing.assert_allclose(Linv @ L, np.eye(40), atol=1e-6)
+
+
 def test_the_rank_truncation_of_the_compressed_data_loses_at_most_its_tolerance():
     """compress keeps the fewest directions of the anchors' factor that lose at most RANK_TOL
     σ_f² of explained covariance at its check points; at 2,000 other points of the square the
