@@ -139,3 +139,24 @@ def test_deep_trees_widen_the_compiled_tree_and_make_the_reference_decisions():
         assert (a.action, a.nodes, a.max_depth) == (b.action, b.nodes, b.max_depth)
         np.testing.assert_array_equal(a.child_visits, b.child_visits)
         np.testing.assert_allclose(a.child_means, b.child_means, rtol=1e-10, atol=1e-300)
+
+
+def test_the_helpers_compiled_ahead_are_the_ones_the_driver_calls(tmp_path):
+    """warm_up's second process compiles four helpers for the types of _ahead_signatures; the
+    driver must call them with exactly those types, or it compiles them again (which only costs
+    time, so only a test sees it). In one process with an empty cache: compile_ahead, then the
+    driver, then every one of the four has the one signature."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("from stmcts.planners import core\n"
+            "assert not core._cached()\n"
+            "core.compile_ahead()\n"
+            "core.warm_up(ahead=False)\n"
+            "assert core._cached()\n"
+            "print([len(d.signatures) for d in core._ahead_signatures()])\n")
+    r = subprocess.run([sys.executable, "-c", code], env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)},
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[1, 1, 1, 1]", r.stdout

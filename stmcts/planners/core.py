@@ -19,8 +19,9 @@ Layout of the tree (node 0 is the root, one node per iteration):
   Hbuf[i, :m_i, :q + a_i] (q data rows' columns, :func:`_extend_block`) and its points Xbuf[i, :m_i]; the full conditioning is read by
   walking up the tree.
 
-The compile takes about 11 s once (see the module's first comment for what it cost before) and
-is cached on disk (Numba's ``cache=True``); later imports load it in well under a second.
+The compile takes about 9 s once, on two cores (:func:`warm_up`; the comment above ``_jit`` says
+what it cost before), and is cached on disk (Numba's ``cache=True``); later imports load it in
+under a second.
 """
 
 from __future__ import annotations
@@ -1125,11 +1126,57 @@ def splat(field, velocity, spacing, med, out) -> None:
         median_shift_splat(field, velocity, spacing, med, out)
 
 
-def warm_up() -> float:
+# ---------------------------------------------------------------------------------------------
+# The compile, on two cores
+# ---------------------------------------------------------------------------------------------
+
+
+def _ahead_signatures() -> dict:
+    """The argument types :func:`search_core` calls its four heaviest helpers with (2.4 s of its
+    compile; the driver meets them last): what a second process compiles them for while this
+    one types the driver. A mismatch would only cost the time (the driver compiles its own);
+    tests/test_core.py checks that they match."""
+    from numba import types as t
+
+    f, i = t.float64, t.int64
+    F1, F2, F3, I1 = t.float64[::1], t.float64[:, ::1], t.float64[:, :, ::1], t.int64[::1]
+    blocks = t.Array(f, 3, "C", readonly=True)  # the compressed data's, read-only
+    return {
+        _project: (I1, i, I1, F3, F3, F2, F2, F2, F2, i, f, f, F2, F2, F2, F2),
+        _posterior_block: (blocks, i, i, F2, i, F2, i, F2),
+        _arv_of: (F2, i, f, f, F2, F2),
+        _extend_block: (F2, i, f, F2, i, F2, i, I1, i, I1, F3, i, F2, F2, F2),
+    }
+
+
+def compile_ahead() -> None:
+    """Compile (into Numba's cache) the helpers of :func:`_ahead_signatures`: the job of the
+    second process of :func:`warm_up`."""
+    with _compiling():
+        for dispatcher, signature in _ahead_signatures().items():
+            dispatcher.compile(signature)
+
+
+def _cached() -> bool:
+    """Whether Numba's cache holds a current compile of the search (False if it cannot tell)."""
+    try:
+        return bool(search_core._cache._cache_file._load_index())  # {} when absent or stale
+    except Exception:  # noqa: BLE001 - Numba's private cache API: without it, compile in one process
+        return True
+
+
+def warm_up(ahead: bool = True) -> float:
     """Compile (or load from Numba's cache) every specialisation the planners use: UCT's
     [ARV] and the Pareto planners' [hotspot, ARV] searches, uncompressed and compressed. Returns
     the seconds it took. ``python -m stmcts.planners.core`` runs it (``make`` does, after an
-    install, so that the first mission does not pay for the compile)."""
+    install, so that the first mission does not pay for the compile).
+
+    A compile (nothing current in the cache) uses two cores: with `ahead`, a second process
+    compiles the heaviest helpers (:func:`compile_ahead`) while this one types the driver, which
+    then loads them from the cache (9.1 s against 11.5 s, docs/speed.md). If that process is
+    slow or fails, the driver compiles them itself: only the time differs, never the code."""
+    import subprocess
+    import sys
     import time
 
     from stmcts.config import Config
@@ -1141,18 +1188,27 @@ def warm_up() -> float:
     from stmcts.world.grid import Grid
 
     start = time.perf_counter()
-    lib = make_library(Config())
-    rng = np.random.default_rng(0)
-    X = rng.uniform(-10, 10, (300, 2))
-    grid = Grid(-20, 20, 1.0)
-    field = np.zeros(grid.shape)
-    splat(np.ones((3, 3)), np.zeros((3, 3, 2)), 1.0, 0.5, np.zeros((3, 3)))
-    for n in (20, 300):
-        gp = GaussianProcess().fit(X[:n], rng.standard_normal(n))
-        info = PathInformation(gp, lib, centre=np.zeros(2), compress_above=256)
-        for f, sel in ((None, Selection.ucb1), (field, Selection.pareto_ucb)):
-            problem = PathProblem(lib, (-20.0, 20.0), info, f, grid)
-            search(problem, np.zeros(3), SearchParams(iterations=3, selection=sel), rng)
+    helper = None
+    if ahead and not _cached():
+        helper = subprocess.Popen([sys.executable, "-c", "from stmcts.planners.core import compile_ahead; compile_ahead()"],
+                                  stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        lib = make_library(Config())
+        rng = np.random.default_rng(0)
+        X = rng.uniform(-10, 10, (300, 2))
+        grid = Grid(-20, 20, 1.0)
+        field = np.zeros(grid.shape)
+        splat(np.ones((3, 3)), np.zeros((3, 3, 2)), 1.0, 0.5, np.zeros((3, 3)))
+        for n in (20, 300):
+            gp = GaussianProcess().fit(X[:n], rng.standard_normal(n))
+            info = PathInformation(gp, lib, centre=np.zeros(2), compress_above=256)
+            for f, sel in ((None, Selection.ucb1), (field, Selection.pareto_ucb)):
+                problem = PathProblem(lib, (-20.0, 20.0), info, f, grid)
+                search(problem, np.zeros(3), SearchParams(iterations=3, selection=sel), rng)
+    finally:
+        if helper is not None:  # done by now, unless it was too slow to help (or this is an interrupt)
+            helper.kill()  # Numba writes a cache file whole (a temporary file, renamed) or not at all
+            helper.wait()
     return time.perf_counter() - start
 
 
