@@ -1189,7 +1189,8 @@ def warm_up(ahead: bool = True) -> float:
 
     start = time.perf_counter()
     helper = None
-    if ahead and not _cached():
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if ahead and cores > 1 and not _cached():  # (on one core the second process would only add its start-up)
         helper = subprocess.Popen([sys.executable, "-c", "from stmcts.planners.core import compile_ahead; compile_ahead()"],
                                   stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
