@@ -1,5 +1,5 @@
 """Dubins paths against closed forms, an independent tangent-line construction for the CSC words,
-and forward (Euler) integration of the unicycle model."""
+and forward (midpoint-rule) integration of the unicycle model."""
 
 import math
 
@@ -10,18 +10,18 @@ from stmcts.dubins import WORDS, all_paths, shortest_path
 
 
 def _integrate(path, n_per_m=4000):
-    """Euler-integrate x' = cos θ, y' = sin θ, θ' = κ along the path's segments."""
+    """Integrate x' = cos θ, y' = sin θ, θ' = κ along the path's segments by the midpoint rule on
+    θ (second-order accurate), n_per_m steps a metre, each segment's steps summed at once."""
     x, y, th = path.start
     r = path.turning_radius
     for kind, seg in zip(path.word, path.segments):
         k = {"L": 1.0 / r, "R": -1.0 / r, "S": 0.0}[kind]
         n = max(1, int(seg * n_per_m))
         h = seg / n
-        for _ in range(n):  # midpoint rule on θ: second-order accurate
-            thm = th + 0.5 * h * k
-            x += h * math.cos(thm)
-            y += h * math.sin(thm)
-            th += h * k
+        thm = th + (np.arange(n) + 0.5) * h * k  # θ at each step's midpoint
+        x += h * float(np.sum(np.cos(thm)))
+        y += h * float(np.sum(np.sin(thm)))
+        th += n * h * k
     return np.array([x, y, th])
 
 
