@@ -108,3 +108,38 @@ def test_corner_start_recovers_by_turning_in_place():
     first = log.trajectory[0]
     assert first["primitive"] == -1 and first["n_samples"] == 0
     assert all(r["primitive"] >= 0 for r in log.trajectory[1:])
+
+
+def test_the_files_hold_what_pandas_makes_of_the_log(tmp_path):
+    """The tables are written by pyarrow directly; pandas, reading them, must see what it would
+    have made of the log's rows itself (the reference: pd.DataFrame of the rows, as the files
+    were written before), column for column and dtype for dtype, and for a log with no rows yet."""
+    from stmcts.io import TABLES, write_tables
+    from stmcts.mission import MissionLog
+
+    cfg = dataclasses.replace(cfg_for("pareto", steps=4), output=dataclasses.replace(Config().output, snapshot_steps=[1, 3]))
+    log = run_mission(cfg)
+    write_tables(log, tmp_path)
+    pts = log.grid.points()
+    reference = {
+        "metrics": pd.DataFrame(log.metrics),
+        "trajectory": pd.DataFrame(log.trajectory),
+        "samples": pd.DataFrame(log.samples, columns=["step", "action", "x", "y", "value"]),
+        "snapshots": pd.concat([pd.DataFrame(dict(step=np.full(len(pts), s, dtype=np.int32), x=pts[:, 0].astype(np.float32),
+                                                  y=pts[:, 1].astype(np.float32), truth=f["truth"].ravel(),
+                                                  estimate=f["estimate"].ravel())) for s, f in sorted(log.snapshots.items())],
+                               ignore_index=True),
+    }
+    in_memory = tables(log)
+    assert set(in_memory) == set(TABLES) and len(reference["snapshots"]) == 2 * len(pts)
+    for name in TABLES:
+        pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / f"{name}.parquet"), reference[name])
+        pd.testing.assert_frame_equal(in_memory[name], reference[name])
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    write_tables(MissionLog(grid=log.grid), empty)
+    for name in TABLES:
+        df = pd.read_parquet(empty / f"{name}.parquet")
+        assert len(df) == 0
+    assert list(pd.read_parquet(empty / "samples.parquet").columns) == ["step", "action", "x", "y", "value"]
+    assert list(pd.read_parquet(empty / "snapshots.parquet").columns) == ["step", "x", "y", "truth", "estimate"]
