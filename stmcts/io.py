@@ -78,7 +78,10 @@ def arrow_tables(log: MissionLog, names: tuple[str, ...] = TABLES) -> dict[str, 
     for name in ("metrics", "trajectory", "samples"):
         if name in names:
             rows = getattr(log, name)
-            out[name] = pa.Table.from_pylist(rows) if rows else pa.table({c: pa.array([], pa.null()) for c in _EMPTY[name]})
+            # every key of every row, in order of first appearance, as pandas takes them (pyarrow's
+            # from_pylist would take the first row's keys only); a key a row lacks is null there
+            keys = list(dict.fromkeys(k for r in rows for k in r)) if rows else list(_EMPTY[name])
+            out[name] = pa.table({k: pa.array([r.get(k) for r in rows]) for k in keys}) if keys else pa.table({})
     if "snapshots" in names:
         out["snapshots"] = _snapshots(log)
     return out

@@ -135,6 +135,11 @@ def test_the_files_hold_what_pandas_makes_of_the_log(tmp_path):
     for name in TABLES:
         pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / f"{name}.parquet"), reference[name])
         pd.testing.assert_frame_equal(in_memory[name], reference[name])
+    # rows whose keys differ (a field whose hotspots appear): every key kept, missing ones NaN
+    ragged = MissionLog(metrics=[dict(step=0, rmse=1.5), dict(step=1, rmse=2.5, hotspot1_x=3.0)], grid=log.grid)
+    (tmp_path / "r").mkdir()
+    write_tables(ragged, tmp_path / "r", names=("metrics",))
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "r" / "metrics.parquet"), pd.DataFrame(ragged.metrics))
     empty = tmp_path / "empty"
     empty.mkdir()
     write_tables(MissionLog(grid=log.grid), empty)
