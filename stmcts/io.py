@@ -81,10 +81,22 @@ def arrow_tables(log: MissionLog, names: tuple[str, ...] = TABLES) -> dict[str, 
             # every key of every row, in order of first appearance, as pandas takes them (pyarrow's
             # from_pylist would take the first row's keys only); a key a row lacks is null there
             keys = list(dict.fromkeys(k for r in rows for k in r)) if rows else list(_EMPTY[name])
-            out[name] = pa.table({k: pa.array([r.get(k) for r in rows]) for k in keys}) if keys else pa.table({})
+            out[name] = pa.table({k: _column([r.get(k) for r in rows]) for k in keys}) if keys else pa.table({})
     if "snapshots" in names:
         out["snapshots"] = _snapshots(log)
     return out
+
+
+def _column(values: list):
+    """One column for the file: its type inferred from the values, and NaN stored as null, as
+    pandas writes a float column (an all-NaN column stays a float one)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    a = pa.array(values)
+    if pa.types.is_floating(a.type):
+        a = pc.if_else(pc.is_nan(a), pa.scalar(None, a.type), a)
+    return a
 
 
 #: The columns of a table with no rows yet (a run interrupted before its first step).
@@ -109,8 +121,8 @@ def _snapshots(log: MissionLog):
             step=pa.array(np.repeat(np.asarray(steps, dtype=np.int32), pts.shape[0]), pa.int32()),
             x=pa.array(np.tile(pts[:, 0].astype(np.float32), len(steps)), pa.float32()),
             y=pa.array(np.tile(pts[:, 1].astype(np.float32), len(steps)), pa.float32()),
-            truth=pa.array(cat([f["truth"].ravel() for f in fields]), pa.float64()),
-            estimate=pa.array(cat([f["estimate"].ravel() for f in fields]), pa.float64()),
+            truth=pa.array(cat([f["truth"].ravel() for f in fields]), pa.float64(), from_pandas=True),
+            estimate=pa.array(cat([f["estimate"].ravel() for f in fields]), pa.float64(), from_pandas=True),
         )
     )
 

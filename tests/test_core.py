@@ -143,20 +143,42 @@ def test_deep_trees_widen_the_compiled_tree_and_make_the_reference_decisions():
 
 def test_the_helpers_compiled_ahead_are_the_ones_the_driver_calls(tmp_path):
     """warm_up's second process compiles four helpers for the types of _ahead_signatures; the
-    driver must call them with exactly those types, or it compiles them again (which only costs
-    time, so only a test sees it). In one process with an empty cache: compile_ahead, then the
-    driver, then every one of the four has the one signature."""
+    driver, in another process, must load exactly those from the cache, or it compiles them
+    again (which only costs time, so only a test sees it). With an empty cache: compile_ahead
+    in one process, then the driver in a second, where each of the four is loaded from the
+    cache once and compiled never."""
     import os
     import subprocess
     import sys
 
-    code = ("from stmcts.planners import core\n"
-            "assert not core._cached()\n"
-            "core.compile_ahead()\n"
-            "core.warm_up(ahead=False)\n"
-            "assert core._cached()\n"
-            "print([len(d.signatures) for d in core._ahead_signatures()])\n")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    first = "from stmcts.planners import core\nassert not core._cached()\ncore.compile_ahead()\n"
+    second = ("from stmcts.planners import core\n"
+              "core.warm_up(ahead=False)\n"
+              "assert core._cached()\n"
+              "print([(sum(d.stats.cache_hits.values()), sum(d.stats.cache_misses.values())) for d in core._ahead_signatures()])\n")
+    for code in (first, second):
+        r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[(1, 0), (1, 0), (1, 0), (1, 0)]", r.stdout
+
+
+def test_a_stale_cache_is_cleared_of_this_modules_entries_only(tmp_path):
+    """Before a second process compiles into a stale cache, the old entries of the core's module
+    go (a new index must not point at an old version's data file); other modules' stay."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import os\n"
+            "from stmcts.planners import core\n"
+            "d = core.search_core._cache._cache_path\n"
+            "os.makedirs(d, exist_ok=True)\n"
+            "names = ['core._project-1.py311.nbi', 'core._project-1.py311.1.nbc', 'core.notes.txt', 'other.f-1.py311.nbi']\n"
+            "for n in names: open(os.path.join(d, n), 'w').close()\n"
+            "core._clear_stale_cache()\n"
+            "print(sorted(set(os.listdir(d)) & set(names)))\n")
     r = subprocess.run([sys.executable, "-c", code], env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)},
-                       capture_output=True, text=True, timeout=600)
+                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "[1, 1, 1, 1]", r.stdout
+    assert r.stdout.strip() == "['core.notes.txt', 'other.f-1.py311.nbi']", r.stdout

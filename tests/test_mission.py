@@ -113,11 +113,15 @@ def test_corner_start_recovers_by_turning_in_place():
 def test_the_files_hold_what_pandas_makes_of_the_log(tmp_path):
     """The tables are written by pyarrow directly; pandas, reading them, must see what it would
     have made of the log's rows itself (the reference: pd.DataFrame of the rows, as the files
-    were written before), column for column and dtype for dtype, and for a log with no rows yet."""
+    were written before), column for column, dtype for dtype and null for null, and for a log
+    with no rows yet."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     from stmcts.io import TABLES, write_tables
     from stmcts.mission import MissionLog
 
-    cfg = dataclasses.replace(cfg_for("pareto", steps=4), output=dataclasses.replace(Config().output, snapshot_steps=[1, 3]))
+    cfg = dataclasses.replace(cfg_for("uct", steps=4), output=dataclasses.replace(Config().output, snapshot_steps=[1, 3]))
     log = run_mission(cfg)
     write_tables(log, tmp_path)
     pts = log.grid.points()
@@ -135,11 +139,18 @@ def test_the_files_hold_what_pandas_makes_of_the_log(tmp_path):
     for name in TABLES:
         pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / f"{name}.parquet"), reference[name])
         pd.testing.assert_frame_equal(in_memory[name], reference[name])
-    # rows whose keys differ (a field whose hotspots appear): every key kept, missing ones NaN
-    ragged = MissionLog(metrics=[dict(step=0, rmse=1.5), dict(step=1, rmse=2.5, hotspot1_x=3.0)], grid=log.grid)
+        ours = pq.read_table(tmp_path / f"{name}.parquet")  # NaN as null, as pandas writes it
+        theirs = pa.Table.from_pandas(reference[name], preserve_index=False)
+        assert [ours[c].null_count for c in ours.column_names] == [theirs[c].null_count for c in theirs.column_names]
+    assert pq.read_table(tmp_path / "trajectory.parquet")["reward_hotspot"].null_count == len(log.trajectory)  # UCT's
+    # rows whose keys differ (a field whose hotspots appear): every key kept, missing ones NaN;
+    # in the file a NaN is null, as pandas writes it (other readers skip nulls, not NaNs)
+    ragged = MissionLog(metrics=[dict(step=0, rmse=1.5), dict(step=1, rmse=np.nan, hotspot1_x=3.0)], grid=log.grid)
     (tmp_path / "r").mkdir()
     write_tables(ragged, tmp_path / "r", names=("metrics",))
     pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "r" / "metrics.parquet"), pd.DataFrame(ragged.metrics))
+    ours = pq.read_table(tmp_path / "r" / "metrics.parquet")
+    assert [ours[c].null_count for c in ours.column_names] == [0, 1, 1]
     empty = tmp_path / "empty"
     empty.mkdir()
     write_tables(MissionLog(grid=log.grid), empty)

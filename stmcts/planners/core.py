@@ -1165,6 +1165,56 @@ def _cached() -> bool:
         return True
 
 
+def _usable_cores() -> int:
+    """The cores this process may use: its affinity, and a cgroup v2 CPU quota if one is set
+    (a container with --cpus=1 still shows every core in its affinity)."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    try:
+        quota, period = open("/sys/fs/cgroup/cpu.max").read().split()[:2]
+        if quota != "max":
+            cores = min(cores, max(1, int(float(quota) / float(period))))
+    except (OSError, ValueError):
+        pass
+    return cores
+
+
+def _clear_stale_cache() -> None:
+    """Remove this module's stale entries from Numba's cache before a second process writes new
+    ones. Numba saves an entry as two files, the index first and then the data, and a new
+    version's data reuse the old one's file names: between the two writes, a reader would find
+    the new index pointing at the old version's code. Without the old files it finds nothing
+    there and compiles the function itself. Called only when the cache holds no current search."""
+    try:
+        folder = search_core._cache._cache_path
+        prefix = os.path.splitext(os.path.basename(__file__))[0] + "."  # core.<function>-<line>.py311[.k].nb[ic]
+        for name in os.listdir(folder):
+            if name.startswith(prefix) and name.endswith((".nbi", ".nbc")):
+                try:
+                    os.remove(os.path.join(folder, name))
+                except OSError:
+                    pass
+    except Exception:  # noqa: BLE001 - Numba's private cache API: then no second process
+        raise OSError("cannot clear Numba's stale cache entries") from None
+
+
+def _start_compile_ahead():
+    """The second process of :func:`warm_up`, or None if it cannot be started. It imports the
+    same package as this process (the package's folder first on its path), whatever the current
+    directory holds."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parents[2])
+    code = f"import sys; sys.path.insert(0, {root!r}); from stmcts.planners.core import compile_ahead; compile_ahead()"
+    try:
+        _clear_stale_cache()
+        return subprocess.Popen([sys.executable, "-c", code],
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:  # no process to spare (a process limit, no memory): compile in this one
+        return None
+
+
 def warm_up(ahead: bool = True) -> float:
     """Compile (or load from Numba's cache) every specialisation the planners use: UCT's
     [ARV] and the Pareto planners' [hotspot, ARV] searches, uncompressed and compressed. Returns
@@ -1173,10 +1223,9 @@ def warm_up(ahead: bool = True) -> float:
 
     A compile (nothing current in the cache) uses two cores: with `ahead`, a second process
     compiles the heaviest helpers (:func:`compile_ahead`) while this one types the driver, which
-    then loads them from the cache (9.1 s against 11.5 s, docs/speed.md). If that process is
-    slow or fails, the driver compiles them itself: only the time differs, never the code."""
-    import subprocess
-    import sys
+    then loads them from the cache (9.25 s against 11.8 s, docs/speed.md). If that process is
+    slow, fails or cannot start, the driver compiles them itself. Either way the driver links the
+    helpers compiled from the same source (:func:`_clear_stale_cache`)."""
     import time
 
     from stmcts.config import Config
@@ -1189,10 +1238,8 @@ def warm_up(ahead: bool = True) -> float:
 
     start = time.perf_counter()
     helper = None
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    if ahead and cores > 1 and not _cached():  # (on one core the second process would only add its start-up)
-        helper = subprocess.Popen([sys.executable, "-c", "from stmcts.planners.core import compile_ahead; compile_ahead()"],
-                                  stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    if ahead and _usable_cores() > 1 and not _cached():  # (on one core the second process would only add its start-up)
+        helper = _start_compile_ahead()
     try:
         lib = make_library(Config())
         rng = np.random.default_rng(0)
@@ -1208,8 +1255,8 @@ def warm_up(ahead: bool = True) -> float:
                 search(problem, np.zeros(3), SearchParams(iterations=3, selection=sel), rng)
     finally:
         if helper is not None:  # done by now, unless it was too slow to help (or this is an interrupt)
-            helper.kill()  # Numba writes a cache file whole (a temporary file, renamed) or not at all
-            helper.wait()
+            helper.kill()  # a killed second process may leave an index without its data: a load
+            helper.wait()  # then finds no file and compiles (Numba's IndexDataCacheFile.load)
     return time.perf_counter() - start
 
 
