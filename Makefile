@@ -27,8 +27,10 @@ $(TEST_STAMP): pyproject.toml constraints.txt | $(BIN)/python
 run: $(STAMP)
 	$(BIN)/stmcts run $(RUN_ARGS)
 
+# The tests in one process per core, a file to a process (pytest-xdist): 350 s against 550 s in one
+# process on two cores. `pytest tests/...` on its own runs in one process, as usual.
 test: $(TEST_STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 bench: $(TEST_STAMP)
 	$(BIN)/python scripts/bench.py $(BENCH_ARGS)
