@@ -70,8 +70,8 @@ def write_json(obj: Any, path: Path) -> None:
 def arrow_tables(log: MissionLog, names: tuple[str, ...] = TABLES) -> dict[str, Any]:
     """The log as pyarrow Tables, one per table in `names`: what the files hold. Built by pyarrow
     from the rows, not through DataFrames (at the end of a 60-step mission a step's three tables
-    took 23-28 ms through pandas and take 9-10 ms so); pandas reads them as the DataFrames of
-    :func:`tables`."""
+    took 22-28 ms through pandas and take 12-13 ms so, docs/speed.md); pandas reads them as the
+    DataFrames of :func:`tables`."""
     import pyarrow as pa
 
     out: dict[str, Any] = {}
