@@ -80,16 +80,16 @@ def arrow_tables(log: MissionLog, names: tuple[str, ...] = TABLES) -> dict[str, 
             rows = getattr(log, name)
             # every key of every row, in order of first appearance, as pandas takes them (pyarrow's
             # from_pylist would take the first row's keys only); a key a row lacks is null there
-            keys = list(dict.fromkeys(k for r in rows for k in r)) if rows else list(_EMPTY[name])
-            out[name] = pa.table({k: _column([r.get(k) for r in rows]) for k in keys}) if keys else pa.table({})
+            keys = list(dict.fromkeys(k for r in rows for k in r)) if rows else _EMPTY.get(name, ())
+            out[name] = pa.table({k: _column([r.get(k) for r in rows]) for k in keys})
     if "snapshots" in names:
         out["snapshots"] = _snapshots(log)
     return out
 
 
-def _column(values: list):
-    """One column for the file: its type inferred from the values, and NaN stored as null, as
-    pandas writes a float column (an all-NaN column stays a float one)."""
+def _column(values):
+    """One column for the file (a list or an array): its type inferred from the values, and NaN
+    stored as null, as pandas writes a float column (an all-NaN column stays a float one)."""
     import pyarrow as pa
     import pyarrow.compute as pc
 
@@ -100,7 +100,7 @@ def _column(values: list):
 
 
 #: The columns of a table with no rows yet (a run interrupted before its first step).
-_EMPTY = {"metrics": (), "trajectory": (), "samples": ("step", "action", "x", "y", "value")}
+_EMPTY = {"samples": ("step", "action", "x", "y", "value")}
 
 
 def tables(log: MissionLog, names: tuple[str, ...] = TABLES) -> dict[str, Any]:
@@ -115,14 +115,12 @@ def _snapshots(log: MissionLog):
     steps = sorted(log.snapshots)
     pts = log.grid.points() if steps else np.zeros((0, 2))
     fields = [log.snapshots[s] for s in steps]
-    cat = (lambda a: np.concatenate(a) if a else np.zeros(0))
     return pa.table(
         dict(
-            step=pa.array(np.repeat(np.asarray(steps, dtype=np.int32), pts.shape[0]), pa.int32()),
-            x=pa.array(np.tile(pts[:, 0].astype(np.float32), len(steps)), pa.float32()),
-            y=pa.array(np.tile(pts[:, 1].astype(np.float32), len(steps)), pa.float32()),
-            truth=pa.array(cat([f["truth"].ravel() for f in fields]), pa.float64(), from_pandas=True),
-            estimate=pa.array(cat([f["estimate"].ravel() for f in fields]), pa.float64(), from_pandas=True),
+            step=_column(np.repeat(np.asarray(steps, dtype=np.int32), pts.shape[0])),
+            x=_column(np.tile(pts[:, 0].astype(np.float32), len(steps))),
+            y=_column(np.tile(pts[:, 1].astype(np.float32), len(steps))),
+            **{k: _column(np.concatenate([f[k].ravel() for f in fields] or [np.zeros(0)])) for k in ("truth", "estimate")},
         )
     )
 

@@ -1170,7 +1170,8 @@ def _usable_cores() -> int:
     (a container with --cpus=1 still shows every core in its affinity)."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     try:
-        quota, period = open("/sys/fs/cgroup/cpu.max").read().split()[:2]
+        with open("/sys/fs/cgroup/cpu.max") as f:
+            quota, period = f.read().split()[:2]
         if quota != "max":
             cores = min(cores, max(1, int(float(quota) / float(period))))
     except (OSError, ValueError):
