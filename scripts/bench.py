@@ -114,6 +114,8 @@ def iterations_per_second(cfg: Config, repeats: int, generic_rollout: bool = Fal
     view = View(gp, pose, 0, 2)
 
     def plan():
+        if hasattr(planner, "_products"):  # no products kept from the repeat before: a decision from scratch
+            planner._products = None
         if not generic_rollout:
             problem = planner.problem(view)
             return planner._search(problem, pose, rng)
@@ -137,7 +139,7 @@ def bench_search(quick: bool) -> None:
             "one decision incl. reward set-up; the compiled core")
     fast = ROWS[-1]["value"]
     row("search", "mpts iterations/s, 1,000 samples (compressed)", iterations_per_second(planner_cfg("mpts"), reps, long_memory=True),
-        "it/s", "one decision on a long-memory model's data, compressed onto 169 anchors")
+        "it/s", "one decision from scratch on a long-memory model's data, compressed onto 196 anchors")
     ref = iterations_per_second(planner_cfg("mpts"), reps, core="python")
     row("search", "mpts iterations/s, the Python search (reference)", ref, "it/s", "the same decision, core=python")
     row("search", "mpts: compiled / Python search", fast / ref, "x", "same decisions and visit counts (tests/test_core.py)")

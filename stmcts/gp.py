@@ -17,7 +17,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.linalg.blas import dtrmm
 from scipy.spatial.distance import cdist
-from scipy.linalg.lapack import dpotrf, dpotri, dpotrs
+from scipy.linalg.lapack import dpotrf, dpotri, dpotrs, dtrtri
 
 _LOG_2PI = np.log(2.0 * np.pi)
 # Relative jitters tried in turn when a Cholesky factorisation fails (times the mean diagonal).
@@ -107,24 +107,170 @@ def lower_times(F: np.ndarray, B: np.ndarray) -> np.ndarray:
     return dtrmm(1.0, np.asfortranarray(F.T), np.asfortranarray(B), lower=0, trans_a=1)
 
 
-def var_grid(axis: np.ndarray, X: np.ndarray, F: np.ndarray, lengthscale: float, signal_var: float,
-             rows_per_block: int = 16) -> np.ndarray:
+def _blas_function(name: str, *argtypes):
+    """A BLAS routine of SciPy's (scipy.linalg.cython_blas, Fortran's calling convention) as a
+    ctypes function: it takes the leading dimension of its matrices, which SciPy's Python
+    wrappers do not, so a factor held as a view of a larger buffer is used where it lies."""
+    import ctypes
+
+    from scipy.linalg import cython_blas
+
+    capsule = cython_blas.__pyx_capi__[name]
+    get_name, get_pointer = ctypes.pythonapi.PyCapsule_GetName, ctypes.pythonapi.PyCapsule_GetPointer
+    get_name.restype, get_name.argtypes = ctypes.c_char_p, [ctypes.py_object]
+    get_pointer.restype, get_pointer.argtypes = ctypes.c_void_p, [ctypes.py_object, ctypes.c_char_p]
+    return ctypes.CFUNCTYPE(None, *argtypes)(get_pointer(capsule, get_name(capsule)))
+
+
+def _trsm():
+    import ctypes
+
+    char, int_, double = ctypes.c_char_p, ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_double)
+    return _blas_function("dtrsm", char, char, char, char, int_, int_, double, ctypes.c_void_p, int_, ctypes.c_void_p, int_)
+
+
+_TRSM: list = []  # [the ctypes dtrsm, or None where SciPy does not export it]
+
+
+def lower_solve(L: np.ndarray, B: np.ndarray, transpose: bool = False) -> np.ndarray:
+    """L^{-1} B (L^{-T} B with `transpose`) for a lower-triangular L (n, n) and B (n, k) or
+    (n,), by BLAS's dtrsm on L where it lies: L may be a view of a larger C-ordered buffer (its
+    rows' stride is passed as the leading dimension), and only its lower triangle is read. The
+    same flops as a product with L^{-1} (:func:`lower_times`), without forming L^{-1}."""
+    import ctypes
+
+    B = np.asarray(B, dtype=float)
+    vector = B.ndim == 1
+    if L.ndim != 2 or L.shape[0] != L.shape[1] or B.ndim not in (1, 2) or B.shape[0] != L.shape[0]:
+        raise ValueError(f"lower_solve: L {L.shape} and B {B.shape} do not match")
+    n, k = L.shape[0], (1 if vector else B.shape[1])
+    if not _TRSM:
+        try:
+            _TRSM.append(_trsm())
+        except Exception:  # noqa: BLE001 - a SciPy without the capsule: a triangular solve, which copies L
+            _TRSM.append(None)
+    if n == 0 or k == 0:
+        return np.zeros(B.shape)
+    if _TRSM[0] is None or L.dtype != np.float64 or L.strides[1] != 8 or L.strides[0] % 8 or L.strides[0] < 8 * n:
+        return solve_triangular(L, B, lower=True, trans=1 if transpose else 0, check_finite=False)
+    out = np.array(B.T if not vector else B, dtype=float, order="C")  # (k, n): B column-major, ldb = n
+    one, m_, k_, lda = ctypes.c_double(1.0), ctypes.c_int(n), ctypes.c_int(k), ctypes.c_int(L.strides[0] // 8)
+    # L's rows, read column-major with that leading dimension, are L^T (upper): L X = B is op = T
+    _TRSM[0](b"L", b"U", b"N" if transpose else b"T", b"N", ctypes.byref(m_), ctypes.byref(k_), ctypes.byref(one),
+             L.ctypes.data, ctypes.byref(lda), out.ctypes.data, ctypes.byref(m_))
+    return out if vector else out.T
+
+
+class InverseFactor:
+    """F (n, n), lower triangular, held explicitly (a spatial GP's L^{-1}): what the ARV's
+    compression and the variances take of a factor (:class:`CholeskyFactor` is the other)."""
+
+    def __init__(self, F: np.ndarray):
+        self.F = F
+
+    def times(self, B: np.ndarray) -> np.ndarray:
+        """F B for B (n, k)."""
+        return lower_times(self.F, B)
+
+    def rows(self, i0: int, B: np.ndarray, top: np.ndarray) -> np.ndarray:
+        """Rows i0: of F B, given its rows :i0 (`top`)."""
+        return self.F[i0:] @ B
+
+    def signature(self, n: int) -> np.ndarray:
+        """What changes if any of the first n rows of F do: its row n − 1 (row i of L^{-1}
+        depends on every entry of L above and left of it)."""
+        return np.array(self.F[n - 1, :n]) if n else np.zeros(0)
+
+    def dense(self) -> np.ndarray:
+        return self.F
+
+
+class CholeskyFactor:
+    """F = L^{-1} diag(w), never formed: products with it are triangular solves with L
+    (:func:`lower_solve`), so a model that keeps L needs no inverse. L (n, n) lower triangular,
+    possibly a view of its model's buffer; w (n,) column weights or None (all 1)."""
+
+    def __init__(self, L: np.ndarray, w: np.ndarray | None = None):
+        self.L, self.w = L, w
+        self._dense: np.ndarray | None = None
+
+    def _weighted(self, B: np.ndarray, lo: int = 0) -> np.ndarray:
+        """diag(w) B for the rows lo: of B (n, k) or (n,)."""
+        if self.w is None:
+            return B
+        w = self.w[lo : lo + B.shape[0]]
+        return w * B if B.ndim == 1 else w[:, None] * B
+
+    def times(self, B: np.ndarray) -> np.ndarray:
+        return lower_solve(self.L, self._weighted(B))
+
+    def rows(self, i0: int, B: np.ndarray, top: np.ndarray) -> np.ndarray:
+        """Rows i0: of F B, given its rows :i0 (`top`): L[i0:, i0:]^{-1} (w B[i0:] − L[i0:, :i0] top)."""
+        L = self.L
+        return lower_solve(L[i0:, i0:], self._weighted(B[i0:], i0) - L[i0:, :i0] @ top)
+
+    def signature(self, n: int) -> np.ndarray:
+        """L's row n − 1 (which depends on all of K's first n rows) and the first n weights."""
+        if not n:
+            return np.zeros(0)
+        row = np.array(self.L[n - 1, :n])
+        return row if self.w is None else np.concatenate([row, self.w[:n]])
+
+    def dense(self) -> np.ndarray:
+        """F (n, n), made once when asked for (the exact ARV conditioning of few samples)."""
+        if self._dense is None:
+            n = self.L.shape[0]
+            if n:  # L^{-1} by dtrtri on L^T (n³/3; it leaves the other triangle as it found it)
+                inv, info = dtrtri(np.ascontiguousarray(self.L).T, lower=0)
+                F = np.tril(inv.T) if info == 0 else lower_solve(self.L, np.eye(n))
+                self._dense = F if self.w is None else F * self.w[None, :]
+            else:
+                self._dense = np.zeros((0, 0))
+        return self._dense
+
+
+#: var_grid's skip: where the bound on the explained variance, |k(X, x)|² / σ_min², is below this
+#: many σ_f², the variance is the prior's, within that.
+PRIOR_VARIANCE_TOL = 1e-8
+
+
+def var_grid(axis: np.ndarray, X: np.ndarray, F, lengthscale: float, signal_var: float,
+             rows_per_block: int = 16, noise_floor: float | None = None) -> np.ndarray:
     """σ_f² − |F k(X, x)|² on the square grid axis × axis, (ny, nx): the latent posterior
     variance when F^T F = (K + Σ_noise)^{-1}, F lower triangular (L^{-1} for a spatial GP; see
-    :func:`lower_times`). Block by block of
-    grid rows, the kernel rows from the same separable factors as :func:`mean_grid`. O(N² n²)."""
+    :func:`lower_times`), given as an array or a :class:`CholeskyFactor`. Block by block of
+    grid rows, the kernel rows from the same separable factors as :func:`mean_grid`. O(N² n²).
+
+    With `noise_floor` σ_min² (every datum's noise at least that, so that λ_min(K + Σ) ≥ σ_min²
+    and |F k|² ≤ |k|² / σ_min²; for F = L^{-1} diag(w), w ≤ 1, as well), the points where that
+    bound is below PRIOR_VARIANCE_TOL σ_f² (far from every datum) get the prior variance, within
+    that, without their products: a third or more of the grid for a long memory's samples."""
     N, n = axis.size, X.shape[0]
     if n == 0:
         return np.full((N, N), float(signal_var))
     c = -0.5 / (lengthscale * lengthscale)
     Ex = np.exp(c * (axis[:, None] - X[:, 0]) ** 2)  # (nx, n)
     Ey = np.exp(c * (axis[:, None] - X[:, 1]) ** 2)  # (ny, n)
+    explicit = isinstance(F, np.ndarray)
+    if noise_floor is not None:
+        near = (signal_var**2 * (Ey * Ey) @ (Ex * Ex).T) >= PRIOR_VARIANCE_TOL * signal_var * noise_floor  # (ny, nx)
+        out = np.full(N * N, float(signal_var))
+        iy, ix = np.nonzero(near)
+        for r0 in range(0, iy.size, rows_per_block * N):
+            sl = slice(r0, r0 + rows_per_block * N)
+            K = Ey[iy[sl]] * Ex[ix[sl]]  # (b, n)
+            V = (lower_times(F, K.T * signal_var) if explicit else F.times(K.T * signal_var)).T
+            out[iy[sl] * N + ix[sl]] = signal_var - np.einsum("ij,ij->i", V, V)
+        return np.maximum(out.reshape(N, N), 0.0)
     out = np.empty((N, N))
-    FT = F.T * signal_var if n < TRIANGULAR_PRODUCT_MIN_N else None  # k = σ_f² e_x e_y
+    FT = F.T * signal_var if explicit and n < TRIANGULAR_PRODUCT_MIN_N else None  # k = σ_f² e_x e_y
     for r0 in range(0, N, rows_per_block):
         rows = Ey[r0 : r0 + rows_per_block]  # (b, n)
         K = (rows[:, None, :] * Ex[None, :, :]).reshape(-1, n)  # (b·nx, n)
-        V = K @ FT if FT is not None else lower_times(F, K.T * signal_var).T  # (b·nx, n)
+        if FT is not None:
+            V = K @ FT  # (b·nx, n)
+        else:
+            V = (lower_times(F, K.T * signal_var) if explicit else F.times(K.T * signal_var)).T
         out[r0 : r0 + rows.shape[0]] = (signal_var - np.einsum("ij,ij->i", V, V)).reshape(-1, N)
     return np.maximum(out, 0.0)
 
@@ -290,6 +436,10 @@ class GaussianProcess:
         if self._Linv is None:
             self._Linv = solve_triangular(self.L_, np.eye(self.n), lower=True) if self.n else np.zeros((0, 0))
         return self._Linv
+
+    def factor(self) -> InverseFactor:
+        """L^{-1} as the ARV's compression takes it."""
+        return InverseFactor(self.inverse_factor())
 
     def _set_targets(self, y: np.ndarray) -> None:
         self._y_obs = y
@@ -466,16 +616,17 @@ class Posterior:
     With data at points X (n, 2): mean(x) = y_scale · σ_f² Σ_i e(x, X_i) β_i and
     cov(x, x') = k(x, x') − (F k(X, x))^T (F k(X, x')), k the spatial SE kernel, e its
     unit-amplitude version, F (n, n) and β (n,) the model's (for a spatial GP, F = L^{-1} and
-    β = α). ``noise_var`` is the noise of a *new* observation (normalised units), which the
+    β = α). ``noise_var`` is the noise of a *new* observation (normalised units; no datum's is
+    less, which bounds the variance far from the data, :func:`var_grid`), which the
     path-conditioned ARV fantasises. The same attributes and methods as :class:`GaussianProcess`
     where the planners and the mission use them.
     """
 
-    def __init__(self, X: np.ndarray, beta: np.ndarray, F: np.ndarray, lengthscale: float, signal_var: float,
-                 noise_var: float, y_scale: float, lml: float, data_noise: np.ndarray | None = None):
+    def __init__(self, X: np.ndarray, beta: np.ndarray, F: np.ndarray | CholeskyFactor | InverseFactor, lengthscale: float,
+                 signal_var: float, noise_var: float, y_scale: float, lml: float, data_noise: np.ndarray | None = None):
         self.X_ = np.asarray(X, dtype=float).reshape(-1, 2)
         self.beta_ = np.asarray(beta, dtype=float)
-        self._F = F
+        self._factor = InverseFactor(F) if isinstance(F, np.ndarray) else F
         self.lengthscale, self.signal_var, self.noise_var = float(lengthscale), float(signal_var), float(noise_var)
         self.y_scale_, self.y_mean_ = float(y_scale), 0.0
         self._lml = float(lml)
@@ -487,7 +638,10 @@ class Posterior:
         return self.X_.shape[0]
 
     def inverse_factor(self) -> np.ndarray:
-        return self._F
+        return self._factor.dense()
+
+    def factor(self) -> CholeskyFactor | InverseFactor:
+        return self._factor
 
     def kernel(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
         return se_kernel(A, B, self.lengthscale, self.signal_var)
@@ -503,12 +657,14 @@ class Posterior:
         return mean_grid(axis, self.X_, self.beta_, self.lengthscale, self.signal_var * self.y_scale_)
 
     def predict_var_grid(self, axis: np.ndarray) -> np.ndarray:
-        return var_grid(axis, self.X_, self._F, self.lengthscale, self.signal_var) * self.y_scale_**2
+        f = self._factor
+        return var_grid(axis, self.X_, f.F if isinstance(f, InverseFactor) else f, self.lengthscale,
+                        self.signal_var, noise_floor=self.noise_var) * self.y_scale_**2
 
     def predict(self, Xs: np.ndarray, full_cov: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Mean (m,) and latent variance (m,) or covariance (m, m) at Xs (m, 2), units of y."""
         Xs = np.asarray(Xs, dtype=float).reshape(-1, 2)
-        V = self._F @ self.kernel(self.X_, Xs)
+        V = self._factor.times(self.kernel(self.X_, Xs))
         mean = self.predict_mean(Xs)
         if full_cov:
             cov = self.kernel(Xs, Xs) - V.T @ V

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dposv, dpotrf, dpstrf, dtrtri
 
-from stmcts.gp import GaussianProcess, lower_times, robust_cholesky, se_kernel
+from stmcts.gp import GaussianProcess, robust_cholesky, se_kernel
 from stmcts.primitives import PrimitiveLibrary
 
 
@@ -104,14 +104,16 @@ class PathInformation:
     the cost is numpy's and LAPACK's per-call overhead, so the calls go straight to LAPACK.
 
     Many samples (a long memory): with `centre` (the robot's position) and more than
-    `compress_above` samples, the data part is compressed onto a lattice of anchors around the
+    `compress_above` samples, the data part is compressed onto a square of anchors around the
     robot (:func:`compress`), so an ARV costs O(r m) instead of O(n² m); a point the search
     takes outside the anchors' square raises :class:`OutsideAnchors` (the planner then searches
-    again, exactly).
+    again, exactly). `products` (:class:`AnchorProducts`, one per planner) carries the
+    compression's products from one decision to the next.
     """
 
     def __init__(self, gp: GaussianProcess, library: PrimitiveLibrary, centre: np.ndarray | None = None,
-                 compress_above: int | None = None, half_width: float = ANCHOR_HALF_WIDTH):
+                 compress_above: int | None = None, half_width: float = ANCHOR_HALF_WIDTH,
+                 products: AnchorProducts | None = None):
         self.noise_var = gp.noise_var
         self.out_scale = gp.y_scale_**2
         self.lengthscale, self.signal_var = gp.lengthscale, gp.signal_var
@@ -119,20 +121,20 @@ class PathInformation:
         self.blocks, self.pairs = library.kernel_blocks(gp.lengthscale, gp.signal_var)
         self.noise_eye = self.noise_var * np.eye(library.points.shape[1])
         self.box: tuple[float, float, float] | None = None  # (x, y, half width) of the anchors
-        # compressed when there are more samples than compress_above and than anchors (169 at
-        # the defaults: with fewer samples than anchors the exact conditioning is the smaller)
+        # compressed when there are more samples than compress_above, fewer than the anchors
+        # included: the search's cost per primitive is then O(p r), p the rows kept (25–90 in
+        # the states measured), r the anchors (196), against O(n²) exact (the space-time
+        # model's decisions at 175–196 samples: 13 ms compressed, 110 ms exact)
         # (2, n) the anchors' lattice axes when the data are compressed (the anchors are their
         # grid, x fastest: P[j n + i] = (axes[0, i], axes[1, j])), else (2, 0): what the compiled
         # search's separable kernel takes
         self.axes = np.zeros((2, 0))
-        offsets = _anchor_offsets(gp.lengthscale, half_width)
-        if (centre is not None and compress_above is not None and gp.n > compress_above
-                and gp.n > offsets.size**2):
+        if centre is not None and compress_above is not None and gp.n > compress_above:
             centre = np.asarray(centre, dtype=float)[:2]
-            Z, R = compress(gp, centre, half_width)
+            _, self.axes = anchor_lattice_axes(centre, gp.lengthscale, half_width)
+            Z, R = compress(gp, centre, half_width, products=products)
             self.root = Conditioning(Z, R, np.zeros((0, Z.shape[0])))
             self.box = (float(centre[0]), float(centre[1]), half_width)
-            self.axes = np.array([centre[0] + offsets, centre[1] + offsets])
             return
         self.root = Conditioning(gp.X_, gp.inverse_factor(), np.zeros((0, gp.n)))  # shared, never written to
 
@@ -197,75 +199,212 @@ class PathInformation:
 
 #: The error the rank truncation of the compressed data may add to the explained covariance
 #: k(x, D)(K + Σ)^{-1}k(D, x), in units of σ_f²: held to a quarter of it at the check points
-#: (:func:`compress`), about it between them; 2,000 times below the compression's own floor.
-RANK_TOL = 1e-9
+#: (:func:`compress`), about it between them; ten times below the compression's own floor
+#: (1e-6 within the tree's reach). 1e-9 until this was measured: it kept 42 directions on
+#: average in a transport mission, 1e-7 keeps 34, and the search's cost per primitive is
+#: proportional to them.
+RANK_TOL = 1e-7
 
 
-def _anchor_offsets(lengthscale: float, half_width: float) -> np.ndarray:
-    """The anchors' lattice along one axis, relative to the centre: spacing l/3 out to the
-    square's half width (13 points at the defaults; the anchors are its square grid)."""
+def anchors_per_axis(lengthscale: float, half_width: float) -> int:
+    """The anchors along each axis: enough lattice points (spacing h = l/3) to cover the square
+    with h to spare in all wherever it sits, 14 at the defaults (the 40 m square is 12
+    spacings)."""
     h = lengthscale / 3.0
-    k = int(np.ceil(half_width / h))
-    return h * np.arange(-k, k + 1)
+    return int(np.ceil(2.0 * half_width / h - 1e-9)) + 2
+
+
+def anchor_lattice_axes(centre: np.ndarray, lengthscale: float, half_width: float = ANCHOR_HALF_WIDTH
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """The anchors of the square `centre` ± half_width: k = :func:`anchors_per_axis` points a
+    side of the one lattice of spacing h = l/3 fixed in the world, as (index (2, k) ints, axes
+    (2, k) [m] = h · index). Their middle is the one (a lattice point for odd k, the middle of
+    a cell for even k) nearest `centre`, within h/2 of it, so they reach past the square on
+    every side, by h/2 when it sits on their middle and by 0 to h in general; and an anchor has
+    the same coordinates, to the bit, in every square that holds it, which lets
+    :class:`AnchorProducts` reuse its products."""
+    h = lengthscale / 3.0
+    k = anchors_per_axis(lengthscale, half_width)
+    lo = np.rint(np.asarray(centre, dtype=float)[:2] / h - (k - 1) / 2.0).astype(np.int64)
+    index = lo[:, None] + np.arange(k)[None, :]
+    return index, h * index
+
+
+def anchor_points(centre: np.ndarray, lengthscale: float, half_width: float = ANCHOR_HALF_WIDTH
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The square's anchors as points Z (r, 2) [m] and lattice indices (r, 2), x fastest
+    (Z[j k + i] = (axes[0, i], axes[1, j])), and the axes (2, k)."""
+    index, axes = anchor_lattice_axes(centre, lengthscale, half_width)
+    k = axes.shape[1]
+    Z = np.column_stack([np.tile(axes[0], k), np.repeat(axes[1], k)])
+    return Z, np.column_stack([np.tile(index[0], k), np.repeat(index[1], k)]), axes
+
+
+class AnchorProducts:
+    """W = F k(D, z) for anchors z of the world-fixed lattice (:func:`anchor_lattice_axes`),
+    and their Gram matrix W^T W, kept from one decision to the next while the data only grow.
+
+    Within a time step the long-memory models add each action's samples to the end of their
+    data and grow their factor by its rows, so the first n rows of F and D stay as they were
+    (transport moves its samples, and the space-time model reweighs them, only when the step
+    changes). Then a decision needs only the new samples' rows of W, O(m n c) for c anchors
+    held, and the columns of anchors its square has that the earlier ones did not, instead of
+    :func:`compress`'s O(n² r) product. Whether the data and factor still extend the ones held
+    is checked every time, from the data's positions and the factor's signature (the last held
+    row of F or L, each of which depends on every entry of the factor above it, and the weights
+    of a weighted factor); if not, the products start again.
+    One per planner; the products equal :func:`compress`'s own to rounding (tested).
+    """
+
+    MAX_COLUMNS = 512  # anchors held before starting again (a long epoch's squares along the path)
+
+    def __init__(self) -> None:
+        self._start(None)
+        self.starts = 0  # how often the products started from nothing (the first decision's too)
+
+    def _start(self, key) -> None:
+        self.starts = getattr(self, "starts", 0) + 1
+        self.key, self.n = key, 0
+        self.X = np.zeros((0, 2))
+        self.signature = np.zeros(0)
+        self.column: dict[tuple[int, int], int] = {}
+        self.c = 0
+        self.Z = np.zeros((0, 2))  # (c, 2) the anchors held, in the order of their columns
+        self.K = np.zeros((0, 0))  # (n, c) k(D, Z), in buffers with room
+        self.W = np.zeros((0, 0))  # (n, c) F k(D, Z)
+        self.G = np.zeros((0, 0))  # (c, c) W^T W
+
+    def _extends(self, factor, X: np.ndarray) -> bool:
+        n = self.n
+        return X.shape[0] >= n and np.array_equal(X[:n], self.X) and np.array_equal(factor.signature(n), self.signature)
+
+    def _room(self, rows: int, cols: int) -> None:
+        """Buffers of at least (rows, cols), the products held copied over."""
+        R, C = self.K.shape
+        if rows <= R and cols <= C:
+            return
+        R, C = max(R, rows + rows // 2 + 64), max(C, cols + cols // 2)
+        K, W, G = np.zeros((R, C)), np.zeros((R, C)), np.zeros((C, C))
+        n, c = self.n, self.c
+        K[:n, :c], W[:n, :c], G[:c, :c] = self.K[:n, :c], self.W[:n, :c], self.G[:c, :c]
+        self.K, self.W, self.G = K, W, G
+
+    def gram(self, gp, index: np.ndarray, Z: np.ndarray) -> np.ndarray:
+        """(r, r) W^T W for the anchors Z (r, 2) with lattice indices `index` (r, 2), for gp's
+        data D (its X_) and factor F (gp.factor(): :class:`stmcts.gp.InverseFactor` or
+        :class:`stmcts.gp.CholeskyFactor`)."""
+        l, sf2 = float(gp.lengthscale), float(gp.signal_var)
+        factor, X = gp.factor(), gp.X_
+        n = X.shape[0]
+        if (l, sf2) != self.key or not self._extends(factor, X) or self.c > self.MAX_COLUMNS:
+            self._start((l, sf2))
+        keys = [(int(i), int(j)) for i, j in index]
+        new = [q for q, key in enumerate(keys) if key not in self.column]
+        self._room(n, self.c + len(new))
+        c, n0 = self.c, self.n
+        if n > n0 and c:  # the new samples' rows
+            self.K[n0:n, :c] = se_kernel(X[n0:n], self.Z[:c], l, sf2)
+            Wn = factor.rows(n0, self.K[:n, :c], self.W[:n0, :c])
+            self.W[n0:n, :c] = Wn
+            self.G[:c, :c] += Wn.T @ Wn
+        if new:  # the new anchors' columns
+            Zn = Z[new]
+            Kn = se_kernel(X, Zn, l, sf2)
+            Wn = factor.times(Kn)
+            c1 = c + len(new)
+            self.K[:n, c:c1], self.W[:n, c:c1] = Kn, Wn
+            cross = self.W[:n, :c].T @ Wn
+            self.G[:c, c:c1], self.G[c:c1, :c] = cross, cross.T
+            self.G[c:c1, c:c1] = Wn.T @ Wn
+            self.Z = np.vstack([self.Z, Zn])
+            for q in new:
+                self.column[keys[q]] = self.c
+                self.c += 1
+        self.n, self.X, self.signature = n, X.copy(), factor.signature(n)
+        cols = np.array([self.column[key] for key in keys])
+        return self.G[np.ix_(cols, cols)]
 
 
 @lru_cache(maxsize=4)
 def _anchor_lattice(lengthscale: float, signal_var: float, half_width: float) -> tuple[np.ndarray, ...]:
     """What :func:`compress` needs that depends on the hyperparameters only, relative to the
-    centre: the anchors' offsets O (r, 2) on a lattice of spacing l/3, K_ZZ^+ (r, r), the kernel
-    k(O, C) (r, g) to the check points C, a lattice of spacing l/4 over the square, and its Gram
-    matrix k(O, C) k(C, O) (r, r)."""
-    offsets = _anchor_offsets(lengthscale, half_width)
-    gx, gy = np.meshgrid(offsets, offsets)
-    O = np.column_stack([gx.ravel(), gy.ravel()])
-    Kzz = se_kernel(O, O, lengthscale, signal_var)
-    lam, U = np.linalg.eigh(Kzz)
+    anchors' middle: K_ZZ^+ (r, r) of the k × k anchors (keeping the eigenvalues above 1e-9 of
+    the largest), and the kernel to the check points C, a lattice of spacing l/4 over the
+    anchors' middle ± (half_width + h/2) (every square the anchors serve lies in it), by its
+    separable factors: k(Z, C) = σ_f² E ⊗ E (x fastest) with E (k, g) the unit kernel between
+    the two lattices' axes, and E E^T (k, k), whose Kronecker square is k(Z, C) k(C, Z) / σ_f⁴."""
+    h = lengthscale / 3.0
+    k = anchors_per_axis(lengthscale, half_width)
+    offsets = h * (np.arange(k) - (k - 1) / 2.0)
+    O = np.column_stack([np.tile(offsets, k), np.repeat(offsets, k)])
+    lam, U = np.linalg.eigh(se_kernel(O, O, lengthscale, signal_var))
     keep = lam > 1e-9 * lam[-1]
     Kzz_pinv = (U[:, keep] / lam[keep]) @ U[:, keep].T
-    c = np.linspace(-half_width, half_width, int(np.ceil(2 * half_width / (lengthscale / 4.0))) + 1)
-    cx, cy = np.meshgrid(c, c)
-    Kzc = se_kernel(O, np.column_stack([cx.ravel(), cy.ravel()]), lengthscale, signal_var)
-    gram = Kzc @ Kzc.T
-    for a in (O, Kzz_pinv, Kzc, gram):
+    reach = half_width + h / 2.0
+    c = np.linspace(-reach, reach, int(np.ceil(2 * reach / (lengthscale / 4.0))) + 1)
+    E = np.exp(-0.5 * ((offsets[:, None] - c[None, :]) / lengthscale) ** 2)
+    EEt = E @ E.T
+    for a in (Kzz_pinv, E, EEt):
         a.setflags(write=False)
-    return O, Kzz_pinv, Kzc, gram
+    return Kzz_pinv, E, EEt
 
 
-def compress(gp, centre: np.ndarray, half_width: float = ANCHOR_HALF_WIDTH, rank_tol: float = RANK_TOL) -> tuple[np.ndarray, np.ndarray]:
+def _kron_times(M: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """M (A ⊗ A) for M (q, k²) and A (k, g), x fastest on both sides (column b k + a of M, d g + c
+    of the result): two small products instead of one with the (k², g²) Kronecker matrix."""
+    q, k = M.shape[0], A.shape[0]
+    T = M.reshape(q, k, k) @ A  # (q, b, c): Σ_a M[q, b, a] A[a, c]
+    T = np.swapaxes(T, 1, 2) @ A  # (q, c, d): Σ_b T[q, b, c] A[b, d]
+    return np.swapaxes(T, 1, 2).reshape(q, -1)
+
+
+def compress(gp, centre: np.ndarray, half_width: float = ANCHOR_HALF_WIDTH, rank_tol: float = RANK_TOL,
+             products: AnchorProducts | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The data part of the ARV conditioning, compressed onto anchors: (Z (r, 2), R (p, r)) with
 
         (R k(Z, X))^T (R k(Z, X)) ≈ (F k(D, X))^T (F k(D, X)) = k(X, D) (K + Σ)^{-1} k(D, X)
 
-    for every X in the square `centre` ± half_width (F = gp.inverse_factor(), F^T F = (K + Σ)^{-1}).
+    for every X in the square `centre` ± half_width (F from gp.factor(), F^T F = (K + Σ)^{-1}).
+    With `products`, W^T W comes from the products kept since the data last changed other
+    than by growing (:class:`AnchorProducts`), the same to rounding.
 
-    Z is a lattice of spacing l/3 over the square; k(D, x) ≈ k(D, Z) K_ZZ^+ k(Z, x) (the kernel
-    interpolated from the anchors, Nyström; K_ZZ^+ keeps the eigenvalues above 1e-9 of the
-    largest), so the data enter only through the r × r matrix C = K_ZZ^+ (F K_DZ)^T (F K_DZ) K_ZZ^+
-    = R_0^T R_0 (R_0 = R_W K_ZZ^+, R_W^T R_W = (F K_DZ)^T (F K_DZ) by a pivoted Cholesky). Interpolating a Gaussian from Gaussians is
-    ill-conditioned, which sets the floor: the explained covariance k(X, D)(K + Σ)^{-1}k(D, X)
-    is within about 5e-7 of the prior variance inside the square (at most 2e-6, tested against
-    the full conditioning), i.e. within about 1e-4 of the posterior variance.
+    Z are 14 × 14 points (at the defaults) of a lattice of spacing h = l/3 fixed in the world
+    that cover the square (:func:`anchor_lattice_axes`); k(D, x) ≈ k(D, Z) K_ZZ^+ k(Z, x) (the
+    kernel interpolated from the anchors, Nyström; K_ZZ^+ keeps the eigenvalues above 1e-9 of
+    the largest), so the data enter only through the r × r matrix C = K_ZZ^+ (F K_DZ)^T (F K_DZ)
+    K_ZZ^+ = R_0^T R_0 (R_0 = R_W K_ZZ^+, R_W^T R_W = (F K_DZ)^T (F K_DZ) by a pivoted Cholesky).
+    Interpolating a Gaussian from Gaussians is ill-conditioned, which sets the floor: in the
+    states measured the explained covariance k(X, D)(K + Σ)^{-1}k(D, X) was within 1.4e-6 σ_f²
+    of the full conditioning up to 17 m from the robot (final decisions of transport missions;
+    a review found up to 5e-6 for a synthetic track of 900 samples, and about as much with the
+    old anchors), up to 1e-5 at the square's edge; a test holds one state to 2e-6. That is
+    about 1e-4 of the posterior variance.
 
     Then the rank: of R_0's rows, only some directions matter inside the square. With E =
-    R_0 k(Z, C) at check points C (a lattice of spacing l/4 over the square) and U the
+    R_0 k(Z, C) at check points C (a lattice of spacing l/4 over the anchors' middle ±
+    (half_width + h/2), which holds the square) and U the
     eigenvectors of E E^T, largest first, R = U_p^T R_0 keeps the fewest p for which the
     explained covariance loses at most `rank_tol`/4 σ_f² at every check point (its loss at x is
     |(I − U_p U_p^T) R_0 k(Z, x)|²). The margin is a heuristic, not a bound: between the check
-    points the loss stayed within `rank_tol` in the tests (l = 10, σ_n² = 0.01) and in 11
-    configurations at the defaults, but a review found 1.2e-9 near the square's edge with
-    l = 8, σ_n² = 1e-4; all of it far below the compression's floor above. Kept: 30–86 of the
-    169 rows in the states measured (tracks, clusters, samples filling the square), nearly all
-    for samples that spread well beyond it. The search's cost per primitive is O(p r) instead
-    of O(r²). Cost once per decision O(n² r), r = 169 anchors (13 × 13 at the defaults).
+    points the loss stayed within `rank_tol` in the tests (l = 10, σ_n² = 0.01); with the old
+    tolerance (1e-9) and anchors it did in 11 configurations at the defaults, and a review found
+    1.2 times it near the square's edge with l = 8, σ_n² = 1e-4. Kept: 34 rows on average in a
+    transport mission (42 with 1e-9). The search's cost per primitive is O(p r) instead of
+    O(r²). Cost once per decision O(n² r) without `products`, r = 196 anchors.
     """
-    O, Kzz_pinv, Kzc, gram = _anchor_lattice(float(gp.lengthscale), float(gp.signal_var), float(half_width))
-    Z = np.column_stack([centre[0] + O[:, 0], centre[1] + O[:, 1]])
-    W = lower_times(gp.inverse_factor(), se_kernel(gp.X_, Z, gp.lengthscale, gp.signal_var))  # (n, r)
-    R0 = _gram_root(W.T @ W) @ Kzz_pinv  # M = W K_ZZ^+: M^T M = R0^T R0, (rank, r)
-    _, U = np.linalg.eigh(R0 @ gram @ R0.T)  # of E E^T, E = R0 k(Z, C)
+    Kzz_pinv, E, EEt = _anchor_lattice(float(gp.lengthscale), float(gp.signal_var), float(half_width))
+    sf2 = float(gp.signal_var)
+    Z, index, _ = anchor_points(centre, float(gp.lengthscale), half_width)
+    if products is not None:
+        WtW = products.gram(gp, index, Z)
+    else:
+        W = gp.factor().times(se_kernel(gp.X_, Z, gp.lengthscale, gp.signal_var))  # (n, r)
+        WtW = W.T @ W
+    R0 = _gram_root(WtW) @ Kzz_pinv  # M = W K_ZZ^+: M^T M = R0^T R0, (rank, r)
+    _, U = np.linalg.eigh(sf2 * sf2 * _kron_times(R0, EEt) @ R0.T)  # of E E^T, E = R0 k(Z, C)
     U = U[:, ::-1]  # largest first
     UR = U.T @ R0
-    coef = UR @ Kzc  # E's coordinates
+    coef = sf2 * _kron_times(UR, E)  # E's coordinates
     # loss[p] at each check point: the squared coordinates beyond the first p
     tail = np.cumsum((coef * coef)[::-1], axis=0)[::-1]  # tail[i] = Σ_{j ≥ i}
     loss = np.append(tail.max(axis=1), 0.0)

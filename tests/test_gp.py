@@ -252,3 +252,55 @@ def test_lower_times_is_the_product_with_a_lower_triangular_factor():
         buf[:n, :n] = F
         for f in (F, buf[:n, :n]):
             np.testing.assert_allclose(lower_times(f, B), F @ B, rtol=1e-12, atol=1e-12)
+
+
+def test_lower_solve_and_the_factors_against_dense_inverses():
+    """lower_solve (BLAS dtrsm on the factor where it lies) equals inv(L) @ B and inv(L).T @ B,
+    for a factor that is a view into a larger buffer whose other entries are not zero, and for
+    vectors; CholeskyFactor's products, rows and dense form equal those of inv(L) diag(w)."""
+    from stmcts.gp import CholeskyFactor, InverseFactor, lower_solve
+
+    rng = np.random.default_rng(1)
+    n = 300
+    A = rng.standard_normal((n, n))
+    L = np.linalg.cholesky(A @ A.T / n + np.eye(n))
+    buf = rng.standard_normal((n + 9, n + 5))  # garbage around and above the factor
+    buf[:n, :n] = np.where(np.tri(n, dtype=bool), L, buf[:n, :n])
+    view = buf[:n, :n]
+    Linv = np.linalg.inv(L)
+    B = rng.standard_normal((n, 7))
+    for f in (L, view):
+        np.testing.assert_allclose(lower_solve(f, B), Linv @ B, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(lower_solve(f, B, transpose=True), Linv.T @ B, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(lower_solve(f, B[:, 0]), Linv @ B[:, 0], rtol=1e-10, atol=1e-10)
+    w = rng.uniform(0.1, 1.0, n)
+    F = Linv * w[None, :]
+    for factor, dense in ((CholeskyFactor(view, w), F), (CholeskyFactor(view), Linv), (InverseFactor(F), F)):
+        np.testing.assert_allclose(factor.times(B), dense @ B, rtol=1e-10, atol=1e-10)
+        top = (dense @ B)[:200]
+        np.testing.assert_allclose(factor.rows(200, B, top), (dense @ B)[200:], rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(factor.dense(), dense, rtol=1e-10, atol=1e-10)
+    assert not np.array_equal(CholeskyFactor(view, w).signature(n), CholeskyFactor(view, 2 * w).signature(n))
+
+
+def test_var_grid_far_from_the_data_is_the_prior_within_its_tolerance():
+    """var_grid with a noise floor skips the points whose bound |k|²/σ_min² is below
+    PRIOR_VARIANCE_TOL σ_f²: there it returns σ_f², elsewhere the same variance as without the
+    skip; both within the tolerance of the full computation everywhere, and some are skipped."""
+    from stmcts.gp import PRIOR_VARIANCE_TOL, CholeskyFactor, se_kernel, var_grid
+
+    rng = np.random.default_rng(2)
+    X = rng.uniform(-70, -20, (300, 2))  # data in one corner of the grid
+    noise = 0.01 * rng.uniform(1.0, 3.0, 300)  # at least 0.01 each
+    K = se_kernel(X, X, 10.0, 1.0) + np.diag(noise)
+    L = np.linalg.cholesky(K)
+    w = rng.uniform(0.2, 1.0, 300)
+    axis = np.linspace(-75, 75, 31)
+    for f in (CholeskyFactor(L), CholeskyFactor(L, w), np.linalg.inv(L)):
+        full = var_grid(axis, X, f, 10.0, 1.0)
+        skip = var_grid(axis, X, f, 10.0, 1.0, noise_floor=0.01)
+        assert np.abs(skip - full).max() <= PRIOR_VARIANCE_TOL
+        skipped = skip == 1.0
+        assert skipped.sum() > (full == 1.0).sum() + 50 and skipped.mean() < 0.9  # it did skip
+        np.testing.assert_allclose(skip[~skipped], full[~skipped], rtol=1e-12, atol=1e-15)
+

@@ -5,18 +5,21 @@ samples (moved, aged or dropped)."""
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg.lapack import dpotrf, dtrtri
+from scipy.linalg.lapack import dpotrf
 
-from stmcts.gp import grown_rows, robust_cholesky
+from stmcts.gp import grown_rows, lower_solve, robust_cholesky
 
-SPARE = 64  # rows of room kept beyond n in the factor's buffers (a step's actions fit)
+SPARE = 64  # rows of room kept beyond n in the factor's buffer (a step's actions fit)
 
 
 class Samples:
-    """Positions X (n, 2) [m], values y (n,), steps t (n,) and, once computed, L = chol(K) and
-    L^{-1} for the model's K (kernel plus noise): views of buffers with room to grow, so that
-    an action's samples add their rows without copying the factors (a posterior that holds the
-    views keeps seeing its own factor: growing writes only the rows and columns beyond it)."""
+    """Positions X (n, 2) [m], values y (n,), steps t (n,) and, once computed, L = chol(K) for
+    the model's K (kernel plus noise): a view of a buffer with room to grow, so that an action's
+    samples add their rows without copying the factor (a posterior that holds the view keeps
+    seeing its own factor: growing writes only the rows and columns beyond it). No inverse is
+    formed: products with L^{-1} are triangular solves with L where it lies
+    (:func:`stmcts.gp.lower_solve`, the same flops), which saves a triangular inversion, as
+    long as the factorisation, a step."""
 
     def __init__(self, normalize_y: bool):
         self.normalize_y = normalize_y
@@ -24,7 +27,6 @@ class Samples:
         self.y = np.zeros(0)
         self.t = np.zeros(0, dtype=np.int64)
         self.L: np.ndarray | None = None
-        self.Linv: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -36,34 +38,31 @@ class Samples:
             self.invalidate()
 
     def invalidate(self) -> None:
-        self.L = self.Linv = None
+        self.L = None
 
     def factorise(self, K: np.ndarray) -> None:
-        """L and L^{-1} of K (n, n), the samples' kernel matrix with their noise. LAPACK is
-        called on the transposes, which are Fortran-ordered without a copy (K is symmetric;
-        L^T is upper): 13 and 14 ms at n = 1,050 where numpy's cholesky and a C-ordered dtrtri
-        take 22 and 17."""
+        """L of K (n, n), the samples' kernel matrix with their noise. LAPACK is called on the
+        transpose, which is Fortran-ordered without a copy (K is symmetric; L^T is upper): 13 ms
+        at n = 1,050 where numpy's cholesky takes 22."""
         n = self.n
         U, info = dpotrf(K.T, lower=0) if n else (np.zeros((0, 0)), 0)  # (clean=1: zeros below U's diagonal)
         L = U.T if info == 0 else robust_cholesky(K)  # robust_cholesky: with jitter, as every factor here
-        Linv = dtrtri(L.T, lower=0)[0].T if n else np.zeros((0, 0))  # n³/3, a third of a triangular solve's
-        self._Lbuf, self._Ibuf = np.zeros((n + SPARE, n + SPARE)), np.zeros((n + SPARE, n + SPARE))
-        self._Lbuf[:n, :n], self._Ibuf[:n, :n] = L, Linv
-        self.L, self.Linv = self._Lbuf[:n, :n], self._Ibuf[:n, :n]
+        self._Lbuf = np.zeros((n + SPARE, n + SPARE))
+        self._Lbuf[:n, :n] = L
+        self.L = self._Lbuf[:n, :n]
 
     def _grow(self, K_on: np.ndarray, K_nn: np.ndarray) -> None:
-        """The factor and its inverse grown by the new samples' rows (:func:`stmcts.gp.grown_rows`),
-        written into the buffers; B = L^{-1} K_on by the inverse, as L is a view."""
+        """The factor grown by the new samples' rows (:func:`stmcts.gp.grown_rows`), written into
+        the buffer."""
         n, m = self.L.shape[0], K_nn.shape[0]
-        if n + m > self._Lbuf.shape[0]:  # out of room: move to buffers twice as large
+        if n + m > self._Lbuf.shape[0]:  # out of room: move to a buffer twice as large
             cap = 2 * (n + m)
-            Lb, Ib = np.zeros((cap, cap)), np.zeros((cap, cap))
-            Lb[:n, :n], Ib[:n, :n] = self.L, self.Linv
-            self._Lbuf, self._Ibuf = Lb, Ib
-        rows, inv_rows = grown_rows(self.L, self.Linv, K_on, K_nn, B=self.Linv @ K_on)
+            Lb = np.zeros((cap, cap))
+            Lb[:n, :n] = self.L
+            self._Lbuf = Lb
+        rows, _ = grown_rows(self.L, None, K_on, K_nn, B=lower_solve(self._Lbuf[:n, :n], K_on))
         self._Lbuf[n : n + m, : n + m] = rows
-        self._Ibuf[n : n + m, : n + m] = inv_rows
-        self.L, self.Linv = self._Lbuf[: n + m, : n + m], self._Ibuf[: n + m, : n + m]
+        self.L = self._Lbuf[: n + m, : n + m]
 
     def append(self, X: np.ndarray, y: np.ndarray, t: int, K_on=None, K_nn=None) -> None:
         """Add one action's samples; with their kernel blocks against the old samples (K_on)
@@ -80,8 +79,8 @@ class Samples:
         scale = float(np.sqrt(np.mean(y * y))) if (self.normalize_y and y.size) else 1.0
         if not np.isfinite(scale) or scale < 1e-300:
             scale = 1.0
-        z = self.Linv @ (y / scale)
-        alpha = self.Linv.T @ z
+        z = lower_solve(self.L, y / scale)
+        alpha = lower_solve(self.L, z, transpose=True)
         n = y.size
         lml = float(-0.5 * z @ z - np.sum(np.log(np.diag(self.L))) - 0.5 * n * np.log(2 * np.pi)) if n else 0.0
         return scale, alpha, lml

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from stmcts.components import check, finite, positive
-from stmcts.gp import Posterior, se_kernel
+from stmcts.gp import CholeskyFactor, Posterior, se_kernel
 from stmcts.models.protocol import ModelContext
 from stmcts.models.samples import Samples
 
@@ -95,7 +95,7 @@ class SpaceTimeModel:
                 s.factorise(K)
             scale, alpha, lml = s.solve()
             w = self.weights(t)
-            self._post = Posterior(s.X, alpha * w, s.Linv * w[None, :], self.lengthscale, self.signal_var,
+            self._post = Posterior(s.X, alpha * w, CholeskyFactor(s.L, w), self.lengthscale, self.signal_var,
                                    self.noise_var, scale, lml)
         return self._post
 

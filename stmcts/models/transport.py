@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from stmcts.components import check
-from stmcts.gp import Posterior, se_kernel
+from stmcts.gp import CholeskyFactor, Posterior, se_kernel
 from stmcts.models.protocol import ModelContext
 from stmcts.models.samples import Samples
 
@@ -111,7 +111,8 @@ class TransportModel:
                 s.factorise(K)
             scale, alpha, lml = s.solve()
             noise = self.noise_var + self._extra_noise(self._now - s.t)
-            self._post = Posterior(s.X, alpha, s.Linv, self.lengthscale, self.signal_var, self.noise_var, scale, lml, noise)
+            self._post = Posterior(s.X, alpha, CholeskyFactor(s.L), self.lengthscale, self.signal_var, self.noise_var,
+                                   scale, lml, noise)
         return self._post
 
     def data_time(self, t: int) -> float | None:
@@ -128,5 +129,5 @@ class TransportModel:
             v = self.ctx.forecast(k, X)
             X = X + (v if frac == 1.0 else frac * v)
             k, left = k + 1, left - frac
-        return Posterior(X, post.beta_, post.inverse_factor(), post.lengthscale, post.signal_var, post.noise_var,
+        return Posterior(X, post.beta_, post.factor(), post.lengthscale, post.signal_var, post.noise_var,
                          post.y_scale_, post.log_marginal_likelihood(), post.data_noise_)

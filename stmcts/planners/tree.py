@@ -14,7 +14,7 @@ from stmcts.components import check, finite, nonnegative
 from stmcts.planners.problem import PathProblem
 from stmcts.planners.protocol import Decision, PlannerContext, View
 from stmcts.planners.search import Backup, FinalRule, SearchParams, Selection, search
-from stmcts.rewards import OutsideAnchors, PathInformation
+from stmcts.rewards import AnchorProducts, OutsideAnchors, PathInformation
 
 MAX_HORIZON = 1000  # edges
 MAX_ITERATIONS = 1_000_000  # per decision: about 4 minutes of the Python search, which budgets this big use
@@ -60,10 +60,11 @@ class TreePlanner:
     backup: sum (the paper) or horizon (returns of equal length; :mod:`search`).
     horizon: edges from the root with backup=horizon; null: 1 + rollout_depth.
     tie_tolerance: values closer than this are ties, broken by the rng; 0: exact.
-    arv_compress_above: with more samples than this and than the anchors (169 at the defaults;
-        a long-memory model), the ARV's data part is compressed onto anchors around the robot
-        (:func:`stmcts.rewards.compress`, error below 2e-6 of the prior variance, tested); null:
-        always exact.
+    arv_compress_above: with more samples than this (a long-memory model), the ARV's data part
+        is compressed onto 196 anchors around the robot
+        (:func:`stmcts.rewards.compress`: the explained covariance within 1.4e-6 of the prior
+        variance up to 17 m from the robot in the states measured, 2e-6 tested); null: always
+        exact.
     core: compiled (the Numba search, :mod:`stmcts.planners.core`; the default) or python (the
         reference search; also used where the compiled one does not apply: a time budget).
     """
@@ -100,6 +101,7 @@ class TreePlanner:
     def reset(self, ctx: PlannerContext) -> None:
         self.ctx = ctx
         self._grid_points = ctx.grid.points()
+        self._products = None
 
     def span_floor(self) -> tuple[float, ...]:
         """Per-objective floor on the span of the returns (SearchParams.span_floor)."""
@@ -118,7 +120,9 @@ class TreePlanner:
 
     def problem(self, view: View, compress: bool = True) -> PathProblem:
         above = self.arv_compress_above if compress else None
-        info = PathInformation(view.gp, self.ctx.library, centre=view.pose, compress_above=above)
+        if getattr(self, "_products", None) is None:  # the ARV compression's, from decision to decision
+            self._products = AnchorProducts()
+        info = PathInformation(view.gp, self.ctx.library, centre=view.pose, compress_above=above, products=self._products)
         field = self.hotspot_field(view)
         return PathProblem(self.ctx.library, self.ctx.bounds, info, field, self.ctx.grid, self.arv_condition_on_path)
 

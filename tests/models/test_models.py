@@ -17,7 +17,7 @@ from stmcts.models.protocol import ModelContext
 from stmcts.models.spacetime import SpaceTimeModel
 from stmcts.models.transport import TransportModel, position_variance_steps
 from stmcts.models.window import WindowModel
-from stmcts.rewards import RANK_TOL, PathInformation, compress
+from stmcts.rewards import RANK_TOL, AnchorProducts, PathInformation, anchor_lattice_axes, anchor_points, compress
 from stmcts.world.currents import VortexCurrent
 from stmcts.world.forecast import ForecastCurrent
 from stmcts.world.grid import Grid
@@ -189,10 +189,84 @@ def test_compressed_arv_is_within_its_documented_bound_of_the_full_conditioning(
         assert v2c == pytest.approx(v2e, rel=1e-3)
 
 
+def test_the_anchor_products_kept_between_decisions_equal_a_fresh_compression():
+    """AnchorProducts, across decisions whose data grow by an action's samples and whose robot
+    moves: the Gram matrix it gives equals the one from the full product F k(D, Z) to rounding,
+    for a transport model's factor, for a space-time model's weighted factor (its weights
+    change with the step) and for a spatial GP's explicit inverse (grown by update); it keeps
+    its products within each run of growing data and starts again, once, whenever the samples
+    move (transport's step), are reweighed (space-time's step), get a new factor at the same
+    places (a new noise) or go to a new GP; and the compression from it equals compress's own
+    to the truncation's tolerance."""
+    rng = np.random.default_rng(11)
+    X = rng.uniform(-30, 30, (400, 2))
+    y = np.sin(X[:, 0] / 9.0) + 0.1 * rng.standard_normal(400)
+
+    def transport(X, noise=SN2):
+        model = TransportModel(memory=30)
+        model.reset(context(None))
+        model.noise_var = noise
+        model.observe(X[:300], y[:300], 0)  # one factorisation, then grown action by action
+        model.at(0)
+        for i in range(300, X.shape[0], 6):
+            model.observe(X[i : i + 6], y[i : i + 6], 0)
+            yield model.at(0)
+
+    def spacetime(t):
+        model = SpaceTimeModel(time_lengthscale=10.0)
+        model.reset(context(None))
+        model.observe(X[:300], y[:300], 0)
+        model.at(t)  # the weights of step t
+        for i in range(300, 360, 6):
+            model.observe(X[i : i + 6], y[i : i + 6], t)
+            yield model.at(t)
+
+    def spatial():
+        gp = GaussianProcess(ELL, SF2, SN2, normalize_y=False).fit(X[:300], y[:300])
+        gp.inverse_factor()
+        for i in range(300, 360, 6):
+            yield gp.update(X[i : i + 6], y[i : i + 6])
+
+    products = AnchorProducts()
+    centre = np.array([2.0, -3.0])
+    runs = [transport(X), transport(X + [0.7, -0.2]), transport(X, 2 * SN2), spacetime(3), spacetime(4), spatial()]
+    for run, posteriors in enumerate(runs):
+        for k, post in enumerate(posteriors):
+            centre = centre + rng.uniform(-2.5, 2.5, 2)
+            Z, index, _ = anchor_points(centre, ELL)
+            G = products.gram(post, index, Z)
+            W = post.inverse_factor() @ se_kernel(post.X_, Z, ELL, SF2)
+            np.testing.assert_allclose(G, W.T @ W, rtol=0, atol=1e-12 * np.abs(W.T @ W).max())
+            assert products.starts == run + 1  # started again at this run's first decision only
+            if k % 4 == 0:
+                Zc, R = compress(post, centre, products=products)
+                Z0, R0 = compress(post, centre)
+                np.testing.assert_array_equal(Zc, Z0)
+                K = se_kernel(Z0, centre + rng.uniform(-20, 20, (100, 2)), ELL, SF2)
+                np.testing.assert_allclose((R @ K).T @ (R @ K), (R0 @ K).T @ (R0 @ K), rtol=0, atol=RANK_TOL * SF2)
+        assert products.n == post.n
+
+    # the anchors: 14 a side of the world's lattice, their middle within h/2 of the robot, so
+    # they reach past the square on each side, by h in all; an anchor has the same coordinates
+    # in every square
+    h = ELL / 3.0
+    for centre in (np.array([4.9, -1.6]), np.array([-31.7, 12.5])):
+        index, axes = anchor_lattice_axes(centre, ELL)
+        assert axes.shape == (2, 14) and np.array_equal(axes, h * index)
+        below, above = centre - 20 - axes[:, 0], axes[:, -1] - centre - 20
+        assert np.all(below >= -1e-12) and np.all(above >= -1e-12)
+        np.testing.assert_allclose(below + above, h)
+        assert np.all(np.abs(axes.mean(axis=1) - centre) <= h / 2 + 1e-12)
+    centre, (index, axes) = np.array([4.9, -1.6]), anchor_lattice_axes(np.array([4.9, -1.6]), ELL)
+    _, axes2 = anchor_lattice_axes(centre + [3.3, 0.0], ELL)
+    np.testing.assert_array_equal(axes2[0, :-1], axes[0, 1:])
+    np.testing.assert_array_equal(axes2[1], axes[1])
+
+
 def test_samples_grown_action_by_action_match_one_factorisation():
-    """Samples grows its factor and inverse in buffers with room (and moves to larger ones
-    when full): the result equals a Cholesky factorisation of the whole kernel matrix, and a
-    view taken before growing still holds its own factor."""
+    """Samples grows its factor in a buffer with room (and moves to a larger one when full):
+    the result equals a Cholesky factorisation of the whole kernel matrix, and a view taken
+    before growing still holds its own factor."""
     from stmcts.models.samples import SPARE, Samples
 
     rng = np.random.default_rng(5)
@@ -211,14 +285,14 @@ def test_samples_grown_action_by_action_match_one_factorisation():
         s.append(Xn, np.zeros(len(Xn)), 1, se_kernel(s.X, Xn, 4.0, 1.0), kernel(Xn))
     full = np.linalg.cholesky(kernel(X))
     np.testing.assert_allclose(s.L, full, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(s.Linv @ full, np.eye(X.shape[0]), atol=1e-8)
+    assert np.array_equal(s.L, np.tril(s.L))
     np.testing.assert_array_equal(first, before)
 
 
 def test_samples_factorise_a_matrix_that_needs_jitter():
     """Samples.factorise (LAPACK on the transposes) of a kernel matrix that is not positive
     definite (repeated points, no noise) falls back to the jittered factor: L L^T equals K to
-    the jitter, L^{-1} is L's inverse, and both are lower triangular."""
+    the jitter, and L is lower triangular."""
     from stmcts.models.samples import Samples
 
     X = np.repeat(np.random.default_rng(6).uniform(-10, 10, (20, 2)), 2, axis=0)
@@ -226,10 +300,9 @@ def test_samples_factorise_a_matrix_that_needs_jitter():
     s = Samples(normalize_y=False)
     s.append(X, np.zeros(40), 0)
     s.factorise(K)
-    L, Linv = np.array(s.L), np.array(s.Linv)
-    assert np.array_equal(L, np.tril(L)) and np.array_equal(Linv, np.tril(Linv))
+    L = np.array(s.L)
+    assert np.array_equal(L, np.tril(L))
     np.testing.assert_allclose(L @ L.T, K, atol=1e-5)
-    np.testing.assert_allclose(Linv @ L, np.eye(40), atol=1e-6)
 
 
 def test_the_rank_truncation_of_the_compressed_data_loses_at_most_its_tolerance():
