@@ -199,10 +199,10 @@ class PathInformation:
 
 #: The error the rank truncation of the compressed data may add to the explained covariance
 #: k(x, D)(K + Σ)^{-1}k(D, x), in units of σ_f²: held to a quarter of it at the check points
-#: (:func:`compress`), about it between them; ten times below the compression's own floor
-#: (1e-6 within the tree's reach). 1e-9 until this was measured: it kept 42 directions on
-#: average in a transport mission, 1e-7 keeps 34, and the search's cost per primitive is
-#: proportional to them.
+#: (:func:`compress`), about it between them; about ten times below the compression's own
+#: floor within the tree's reach in the states measured (1e-6; a reviewer found one state whose
+#: floor was near 1e-7). 1e-9 until `fbecc61`: it kept 42 directions on average in a transport
+#: mission, 1e-7 keeps 34, and the search's cost per primitive is proportional to them.
 RANK_TOL = 1e-7
 
 
