@@ -119,7 +119,11 @@ def _blas_function(name: str, *argtypes):
     get_name, get_pointer = ctypes.pythonapi.PyCapsule_GetName, ctypes.pythonapi.PyCapsule_GetPointer
     get_name.restype, get_name.argtypes = ctypes.c_char_p, [ctypes.py_object]
     get_pointer.restype, get_pointer.argtypes = ctypes.c_void_p, [ctypes.py_object, ctypes.c_char_p]
-    return ctypes.CFUNCTYPE(None, *argtypes)(get_pointer(capsule, get_name(capsule)))
+    signature = get_name(capsule)
+    ints = signature.count(b"int *")
+    if not signature.startswith(b"void (char *") or ints != sum(a is ctypes.POINTER(ctypes.c_int) for a in argtypes):
+        raise RuntimeError(f"scipy.linalg.cython_blas.{name} has the signature {signature!r}")  # e.g. 64-bit ints
+    return ctypes.CFUNCTYPE(None, *argtypes)(get_pointer(capsule, signature))
 
 
 def _trsm():

@@ -269,7 +269,7 @@ def test_lower_solve_and_the_factors_against_dense_inverses():
     view = buf[:n, :n]
     Linv = np.linalg.inv(L)
     B = rng.standard_normal((n, 7))
-    for f in (L, view):
+    for f in (L, view, np.asfortranarray(L)):  # the last through the fallback (no unit column stride)
         np.testing.assert_allclose(lower_solve(f, B), Linv @ B, rtol=1e-10, atol=1e-10)
         np.testing.assert_allclose(lower_solve(f, B, transpose=True), Linv.T @ B, rtol=1e-10, atol=1e-10)
         np.testing.assert_allclose(lower_solve(f, B[:, 0]), Linv @ B[:, 0], rtol=1e-10, atol=1e-10)
@@ -281,6 +281,8 @@ def test_lower_solve_and_the_factors_against_dense_inverses():
         np.testing.assert_allclose(factor.rows(200, B, top), (dense @ B)[200:], rtol=1e-10, atol=1e-10)
         np.testing.assert_allclose(factor.dense(), dense, rtol=1e-10, atol=1e-10)
     assert not np.array_equal(CholeskyFactor(view, w).signature(n), CholeskyFactor(view, 2 * w).signature(n))
+    with pytest.raises(ValueError, match="do not match"):
+        lower_solve(view, B[:-1])
 
 
 def test_var_grid_far_from_the_data_is_the_prior_within_its_tolerance():
