@@ -45,6 +45,14 @@ def arv(gp: GaussianProcess, X: np.ndarray, conditioned_on: np.ndarray | None = 
 ANCHOR_HALF_WIDTH = 20.0
 
 
+#: The data are compressed onto anchors only where that makes the search cheaper: more samples
+#: than `compress_above`, no more anchors r than the samples or than this (a short length scale
+#: makes them many, and the compression costs O(r² p) a decision: 14,884 at l = 1 m), and a
+#: compressed factor of p rows with p r < n², the exact conditioning's cost per primitive (the
+#: space-time model's decisions at 175–196 samples: 13 ms compressed, 110 ms exact).
+FEW_ANCHORS = 256
+
+
 class OutsideAnchors(Exception):
     """The search took a point outside the square the compressed data are accurate in."""
 
@@ -121,21 +129,19 @@ class PathInformation:
         self.blocks, self.pairs = library.kernel_blocks(gp.lengthscale, gp.signal_var)
         self.noise_eye = self.noise_var * np.eye(library.points.shape[1])
         self.box: tuple[float, float, float] | None = None  # (x, y, half width) of the anchors
-        # compressed when there are more samples than compress_above, fewer than the anchors
-        # included: the search's cost per primitive is then O(p r), p the rows kept (25–90 in
-        # the states measured), r the anchors (196), against O(n²) exact (the space-time
-        # model's decisions at 175–196 samples: 13 ms compressed, 110 ms exact)
         # (2, n) the anchors' lattice axes when the data are compressed (the anchors are their
         # grid, x fastest: P[j n + i] = (axes[0, i], axes[1, j])), else (2, 0): what the compiled
         # search's separable kernel takes
         self.axes = np.zeros((2, 0))
-        if centre is not None and compress_above is not None and gp.n > compress_above:
+        r = anchors_per_axis(gp.lengthscale, half_width) ** 2
+        if centre is not None and compress_above is not None and gp.n > compress_above and r <= max(gp.n, FEW_ANCHORS):
             centre = np.asarray(centre, dtype=float)[:2]
-            _, self.axes = anchor_lattice_axes(centre, gp.lengthscale, half_width)
             Z, R = compress(gp, centre, half_width, products=products)
-            self.root = Conditioning(Z, R, np.zeros((0, Z.shape[0])))
-            self.box = (float(centre[0]), float(centre[1]), half_width)
-            return
+            if R.shape[0] * r < gp.n * gp.n:  # the search's cost per primitive, p r against n² exact
+                _, self.axes = anchor_lattice_axes(centre, gp.lengthscale, half_width)
+                self.root = Conditioning(Z, R, np.zeros((0, Z.shape[0])))
+                self.box = (float(centre[0]), float(centre[1]), half_width)
+                return
         self.root = Conditioning(gp.X_, gp.inverse_factor(), np.zeros((0, gp.n)))  # shared, never written to
 
     def _check_box(self, X: np.ndarray) -> None:

@@ -61,10 +61,10 @@ class TreePlanner:
     horizon: edges from the root with backup=horizon; null: 1 + rollout_depth.
     tie_tolerance: values closer than this are ties, broken by the rng; 0: exact.
     arv_compress_above: with more samples than this (a long-memory model), the ARV's data part
-        is compressed onto 196 anchors around the robot
-        (:func:`stmcts.rewards.compress`: the explained covariance within 1.4e-6 of the prior
-        variance up to 17 m from the robot in the states measured, 2e-6 tested); null: always
-        exact.
+        is compressed onto 196 anchors around the robot where that makes the search cheaper
+        (:data:`stmcts.rewards.FEW_ANCHORS`; :func:`stmcts.rewards.compress`: the explained
+        covariance within 1.4e-6 of the prior variance up to 17 m from the robot in the states
+        measured, 2e-6 tested); null: always exact.
     core: compiled (the Numba search, :mod:`stmcts.planners.core`; the default) or python (the
         reference search; also used where the compiled one does not apply: a time budget).
     """

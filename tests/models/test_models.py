@@ -263,6 +263,32 @@ def test_the_anchor_products_kept_between_decisions_equal_a_fresh_compression():
     np.testing.assert_array_equal(axes2[1], axes[1])
 
 
+
+def test_the_data_are_compressed_only_where_that_makes_the_search_cheaper():
+    """PathInformation compresses a GP's data onto the anchors only where the compressed factor's
+    p rows times the r anchors are fewer than n², the exact conditioning's cost per primitive:
+    for 300 samples of a track at l = 10 (196 anchors) it does; for 70 samples spread over the
+    square it does not (p r ≥ n²); and at l = 1 m, where the square would hold 14,884 anchors,
+    it does not try (the compression would cost more than any search)."""
+    from stmcts.rewards import FEW_ANCHORS, anchors_per_axis
+
+    cfg = Config()
+    lib = make_library(cfg)
+    rng = np.random.default_rng(8)
+    heading = np.cumsum(rng.normal(0, 0.3, 300))
+    track = np.cumsum(0.4 * np.column_stack([np.cos(heading), np.sin(heading)]), axis=0)
+    track -= track.mean(axis=0)
+    spread = rng.uniform(-20, 20, (70, 2))
+    pose = np.zeros(3)
+    for X, l, compressed in ((track, 10.0, True), (spread, 10.0, False), (track, 1.0, False)):
+        gp = GaussianProcess(l, 1.0, 0.01, normalize_y=False).fit(X, np.sin(X[:, 0] / 7))
+        info = PathInformation(gp, lib, centre=pose, compress_above=64)
+        assert (info.box is not None) == compressed
+        if compressed:
+            assert info.root.LD.shape[0] * info.root.LD.shape[1] < gp.n**2
+    assert anchors_per_axis(1.0, 20.0) ** 2 > max(300, FEW_ANCHORS)
+
+
 def test_samples_grown_action_by_action_match_one_factorisation():
     """Samples grows its factor in a buffer with room (and moves to a larger one when full):
     the result equals a Cholesky factorisation of the whole kernel matrix, and a view taken
