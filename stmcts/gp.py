@@ -242,7 +242,8 @@ def var_grid(axis: np.ndarray, X: np.ndarray, F, lengthscale: float, signal_var:
              rows_per_block: int = 16, noise_floor: float | None = None) -> np.ndarray:
     """σ_f² − |F k(X, x)|² on the square grid axis × axis, (ny, nx): the latent posterior
     variance when F^T F = (K + Σ_noise)^{-1}, F lower triangular (L^{-1} for a spatial GP; see
-    :func:`lower_times`), given as an array or a :class:`CholeskyFactor`. Block by block of
+    :func:`lower_times`), given as an array or a factor (:class:`InverseFactor`,
+    :class:`CholeskyFactor`). Block by block of
     grid rows, the kernel rows from the same separable factors as :func:`mean_grid`. O(N² n²).
 
     With `noise_floor` σ_min² (every datum's noise at least that, so that λ_min(K + Σ) ≥ σ_min²
@@ -255,26 +256,23 @@ def var_grid(axis: np.ndarray, X: np.ndarray, F, lengthscale: float, signal_var:
     c = -0.5 / (lengthscale * lengthscale)
     Ex = np.exp(c * (axis[:, None] - X[:, 0]) ** 2)  # (nx, n)
     Ey = np.exp(c * (axis[:, None] - X[:, 1]) ** 2)  # (ny, n)
-    explicit = isinstance(F, np.ndarray)
+    factor = InverseFactor(F) if isinstance(F, np.ndarray) else F
     if noise_floor is not None:
         near = (signal_var**2 * (Ey * Ey) @ (Ex * Ex).T) >= PRIOR_VARIANCE_TOL * signal_var * noise_floor  # (ny, nx)
         out = np.full(N * N, float(signal_var))
         iy, ix = np.nonzero(near)
         for r0 in range(0, iy.size, rows_per_block * N):
             sl = slice(r0, r0 + rows_per_block * N)
-            K = Ey[iy[sl]] * Ex[ix[sl]]  # (b, n)
-            V = (lower_times(F, K.T * signal_var) if explicit else F.times(K.T * signal_var)).T
-            out[iy[sl] * N + ix[sl]] = signal_var - np.einsum("ij,ij->i", V, V)
+            V = factor.times((Ey[iy[sl]] * Ex[ix[sl]]).T * signal_var)  # (n, b)
+            out[iy[sl] * N + ix[sl]] = signal_var - np.einsum("ij,ij->j", V, V)
         return np.maximum(out.reshape(N, N), 0.0)
     out = np.empty((N, N))
-    FT = F.T * signal_var if explicit and n < TRIANGULAR_PRODUCT_MIN_N else None  # k = σ_f² e_x e_y
+    # a general product below TRIANGULAR_PRODUCT_MIN_N samples, so that the window model's numbers stay
+    FT = factor.F.T * signal_var if isinstance(factor, InverseFactor) and n < TRIANGULAR_PRODUCT_MIN_N else None
     for r0 in range(0, N, rows_per_block):
         rows = Ey[r0 : r0 + rows_per_block]  # (b, n)
-        K = (rows[:, None, :] * Ex[None, :, :]).reshape(-1, n)  # (b·nx, n)
-        if FT is not None:
-            V = K @ FT  # (b·nx, n)
-        else:
-            V = (lower_times(F, K.T * signal_var) if explicit else F.times(K.T * signal_var)).T
+        K = (rows[:, None, :] * Ex[None, :, :]).reshape(-1, n)  # (b·nx, n), k = σ_f² e_x e_y
+        V = K @ FT if FT is not None else factor.times(K.T * signal_var).T  # (b·nx, n)
         out[r0 : r0 + rows.shape[0]] = (signal_var - np.einsum("ij,ij->i", V, V)).reshape(-1, N)
     return np.maximum(out, 0.0)
 
@@ -661,9 +659,8 @@ class Posterior:
         return mean_grid(axis, self.X_, self.beta_, self.lengthscale, self.signal_var * self.y_scale_)
 
     def predict_var_grid(self, axis: np.ndarray) -> np.ndarray:
-        f = self._factor
-        return var_grid(axis, self.X_, f.F if isinstance(f, InverseFactor) else f, self.lengthscale,
-                        self.signal_var, noise_floor=self.noise_var) * self.y_scale_**2
+        return var_grid(axis, self.X_, self._factor, self.lengthscale, self.signal_var,
+                        noise_floor=self.noise_var) * self.y_scale_**2
 
     def predict(self, Xs: np.ndarray, full_cov: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Mean (m,) and latent variance (m,) or covariance (m, m) at Xs (m, 2), units of y."""

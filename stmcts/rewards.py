@@ -133,12 +133,13 @@ class PathInformation:
         # grid, x fastest: P[j n + i] = (axes[0, i], axes[1, j])), else (2, 0): what the compiled
         # search's separable kernel takes
         self.axes = np.zeros((2, 0))
-        r = anchors_per_axis(gp.lengthscale, half_width) ** 2
+        k = anchors_per_axis(gp.lengthscale, half_width)
+        r = k * k
         if centre is not None and compress_above is not None and gp.n > compress_above and r <= max(gp.n, FEW_ANCHORS):
             centre = np.asarray(centre, dtype=float)[:2]
             Z, R = compress(gp, centre, half_width, products=products)
             if R.shape[0] * r < gp.n * gp.n:  # the search's cost per primitive, p r against n² exact
-                _, self.axes = anchor_lattice_axes(centre, gp.lengthscale, half_width)
+                self.axes = np.array([Z[:k, 0], Z[::k, 1]])  # (Z is their grid, x fastest)
                 self.root = Conditioning(Z, R, np.zeros((0, Z.shape[0])))
                 self.box = (float(centre[0]), float(centre[1]), half_width)
                 return
@@ -265,16 +266,15 @@ class AnchorProducts:
     MAX_COLUMNS = 512  # anchors held before starting again (a long epoch's squares along the path)
 
     def __init__(self) -> None:
+        self.starts = -1  # how often the products started from nothing (the first decision's too)
         self._start(None)
-        self.starts = 0  # how often the products started from nothing (the first decision's too)
 
     def _start(self, key) -> None:
-        self.starts = getattr(self, "starts", 0) + 1
+        self.starts += 1
         self.key, self.n = key, 0
         self.X = np.zeros((0, 2))
         self.signature = np.zeros(0)
-        self.column: dict[tuple[int, int], int] = {}
-        self.c = 0
+        self.column: dict[tuple[int, int], int] = {}  # lattice index -> column, in the order met
         self.Z = np.zeros((0, 2))  # (c, 2) the anchors held, in the order of their columns
         self.K = np.zeros((0, 0))  # (n, c) k(D, Z), in buffers with room
         self.W = np.zeros((0, 0))  # (n, c) F k(D, Z)
@@ -291,7 +291,7 @@ class AnchorProducts:
             return
         R, C = max(R, rows + rows // 2 + 64), max(C, cols + cols // 2)
         K, W, G = np.zeros((R, C)), np.zeros((R, C)), np.zeros((C, C))
-        n, c = self.n, self.c
+        n, c = self.n, len(self.column)
         K[:n, :c], W[:n, :c], G[:c, :c] = self.K[:n, :c], self.W[:n, :c], self.G[:c, :c]
         self.K, self.W, self.G = K, W, G
 
@@ -302,12 +302,12 @@ class AnchorProducts:
         l, sf2 = float(gp.lengthscale), float(gp.signal_var)
         factor, X = gp.factor(), gp.X_
         n = X.shape[0]
-        if (l, sf2) != self.key or not self._extends(factor, X) or self.c > self.MAX_COLUMNS:
+        if (l, sf2) != self.key or not self._extends(factor, X) or len(self.column) > self.MAX_COLUMNS:
             self._start((l, sf2))
         keys = [(int(i), int(j)) for i, j in index]
         new = [q for q, key in enumerate(keys) if key not in self.column]
-        self._room(n, self.c + len(new))
-        c, n0 = self.c, self.n
+        c, n0 = len(self.column), self.n
+        self._room(n, c + len(new))
         if n > n0 and c:  # the new samples' rows
             self.K[n0:n, :c] = se_kernel(X[n0:n], self.Z[:c], l, sf2)
             Wn = factor.rows(n0, self.K[:n, :c], self.W[:n0, :c])
@@ -324,8 +324,7 @@ class AnchorProducts:
             self.G[c:c1, c:c1] = Wn.T @ Wn
             self.Z = np.vstack([self.Z, Zn])
             for q in new:
-                self.column[keys[q]] = self.c
-                self.c += 1
+                self.column[keys[q]] = len(self.column)
         self.n, self.X, self.signature = n, X.copy(), factor.signature(n)
         cols = np.array([self.column[key] for key in keys])
         return self.G[np.ix_(cols, cols)]

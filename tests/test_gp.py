@@ -288,7 +288,8 @@ def test_lower_solve_and_the_factors_against_dense_inverses():
 def test_var_grid_far_from_the_data_is_the_prior_within_its_tolerance():
     """var_grid with a noise floor skips the points whose bound |k|²/σ_min² is below
     PRIOR_VARIANCE_TOL σ_f²: there it returns σ_f², elsewhere the same variance as without the
-    skip; both within the tolerance of the full computation everywhere, and some are skipped."""
+    skip; without it var_grid equals the dense inverse factor's variance at every point (the
+    independent reference), with it within the tolerance of that, and some points are skipped."""
     from stmcts.gp import PRIOR_VARIANCE_TOL, CholeskyFactor, se_kernel, var_grid
 
     rng = np.random.default_rng(2)
@@ -298,10 +299,15 @@ def test_var_grid_far_from_the_data_is_the_prior_within_its_tolerance():
     L = np.linalg.cholesky(K)
     w = rng.uniform(0.2, 1.0, 300)
     axis = np.linspace(-75, 75, 31)
-    for f in (CholeskyFactor(L), CholeskyFactor(L, w), np.linalg.inv(L)):
+    G = np.column_stack([np.tile(axis, axis.size), np.repeat(axis, axis.size)])  # the grid, x fastest
+    for f, F in ((CholeskyFactor(L), np.linalg.inv(L)), (CholeskyFactor(L, w), np.linalg.inv(L) * w), (np.linalg.inv(L),) * 2):
+        V = F @ se_kernel(X, G, 10.0, 1.0)  # the reference: the dense inverse factor, every point
+        reference = np.maximum(1.0 - np.einsum("ij,ij->j", V, V), 0.0).reshape(axis.size, axis.size)
         full = var_grid(axis, X, f, 10.0, 1.0)
+        np.testing.assert_allclose(full, reference, rtol=0, atol=1e-12)
         skip = var_grid(axis, X, f, 10.0, 1.0, noise_floor=0.01)
         assert np.abs(skip - full).max() <= PRIOR_VARIANCE_TOL
+        assert np.abs(skip - reference).max() <= PRIOR_VARIANCE_TOL + 1e-12
         skipped = skip == 1.0
         assert skipped.sum() > (full == 1.0).sum() + 50 and skipped.mean() < 0.9  # it did skip
         np.testing.assert_allclose(skip[~skipped], full[~skipped], rtol=1e-12, atol=1e-15)

@@ -235,7 +235,10 @@ def test_the_anchor_products_kept_between_decisions_equal_a_fresh_compression():
             centre = centre + rng.uniform(-2.5, 2.5, 2)
             Z, index, _ = anchor_points(centre, ELL)
             G = products.gram(post, index, Z)
-            W = post.inverse_factor() @ se_kernel(post.X_, Z, ELL, SF2)
+            F = np.linalg.inv(post.L_) if run == 5 else np.linalg.inv(post.factor().L)  # numpy's, not the code's
+            if run in (3, 4):
+                F = F * post.factor().w[None, :]
+            W = F @ se_kernel(post.X_, Z, ELL, SF2)
             np.testing.assert_allclose(G, W.T @ W, rtol=0, atol=1e-12 * np.abs(W.T @ W).max())
             assert products.starts == run + 1  # started again at this run's first decision only
             if k % 4 == 0:
