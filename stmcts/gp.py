@@ -57,6 +57,18 @@ def se_kernel(A: np.ndarray, B: np.ndarray, lengthscale: float, signal_var: floa
     return k
 
 
+def se_kernel_lower(X: np.ndarray, lengthscale: float, signal_var: float, block: int = 128) -> np.ndarray:
+    """k(X, X) (n, n) in its lower triangle (and the diagonal blocks' upper part), zeros above:
+    what a Cholesky factorisation reads. Half the exponentials of :func:`se_kernel`, and each
+    entry it computes has the same bits as there."""
+    n = X.shape[0]
+    K = np.zeros((n, n))
+    for r0 in range(0, n, block):
+        r1 = min(n, r0 + block)
+        K[r0:r1, :r1] = se_kernel(X[r0:r1], X[:r1], lengthscale, signal_var)
+    return K
+
+
 def robust_cholesky(K: np.ndarray) -> np.ndarray:
     """Lower Cholesky factor of a symmetric PSD matrix, escalating diagonal jitter on failure."""
     n = K.shape[0]
@@ -79,16 +91,25 @@ def robust_cholesky(K: np.ndarray) -> np.ndarray:
     raise np.linalg.LinAlgError("covariance is not positive definite even with jitter")
 
 
+def axis_kernel(axis: np.ndarray, x: np.ndarray, lengthscale: float) -> np.ndarray:
+    """(N, n) exp(−(axis_i − x_j)² / 2l²): one coordinate's factor of the unit SE kernel between
+    a grid's axis and n points, in one buffer (c · d² by the same operations as written out)."""
+    E = np.subtract.outer(axis, x)
+    E *= E
+    E *= -0.5 / (lengthscale * lengthscale)
+    return np.exp(E, out=E)
+
+
 def mean_grid(axis: np.ndarray, X: np.ndarray, weights: np.ndarray, lengthscale: float, scale: float) -> np.ndarray:
     """Σ_i scale · exp(−|x − X_i|² / 2l²) · weights_i on the square grid axis × axis, (ny, nx).
 
     The SE kernel factorises over the coordinates, k = σ_f² e_x e_y, so the n·N² kernel
     evaluations become 2·n·N and one (N, n) @ (n, N) product.
     """
-    c = -0.5 / (lengthscale * lengthscale)
-    Ex = np.exp(c * (axis[:, None] - X[:, 0]) ** 2)  # (nx, n)
-    Ey = np.exp(c * (axis[:, None] - X[:, 1]) ** 2)  # (ny, n)
-    return (Ey * (scale * weights)) @ Ex.T
+    Ex = axis_kernel(axis, X[:, 0], lengthscale)  # (nx, n)
+    Ey = axis_kernel(axis, X[:, 1], lengthscale)  # (ny, n)
+    Ey *= scale * weights
+    return Ey @ Ex.T
 
 
 #: From this many samples on, products with the lower-triangular inverse factor go through BLAS's
@@ -253,9 +274,8 @@ def var_grid(axis: np.ndarray, X: np.ndarray, F, lengthscale: float, signal_var:
     N, n = axis.size, X.shape[0]
     if n == 0:
         return np.full((N, N), float(signal_var))
-    c = -0.5 / (lengthscale * lengthscale)
-    Ex = np.exp(c * (axis[:, None] - X[:, 0]) ** 2)  # (nx, n)
-    Ey = np.exp(c * (axis[:, None] - X[:, 1]) ** 2)  # (ny, n)
+    Ex = axis_kernel(axis, X[:, 0], lengthscale)  # (nx, n)
+    Ey = axis_kernel(axis, X[:, 1], lengthscale)  # (ny, n)
     factor = InverseFactor(F) if isinstance(F, np.ndarray) else F
     if noise_floor is not None:
         near = (signal_var**2 * (Ey * Ey) @ (Ex * Ex).T) >= PRIOR_VARIANCE_TOL * signal_var * noise_floor  # (ny, nx)

@@ -304,7 +304,7 @@ class AnchorProducts:
         n = X.shape[0]
         if (l, sf2) != self.key or not self._extends(factor, X) or len(self.column) > self.MAX_COLUMNS:
             self._start((l, sf2))
-        keys = [(int(i), int(j)) for i, j in index]
+        keys = list(map(tuple, index.tolist()))  # lattice indices as Python ints
         new = [q for q, key in enumerate(keys) if key not in self.column]
         c, n0 = len(self.column), self.n
         self._room(n, c + len(new))

@@ -41,9 +41,10 @@ class Samples:
         self.L = None
 
     def factorise(self, K: np.ndarray) -> None:
-        """L of K (n, n), the samples' kernel matrix with their noise. LAPACK is called on the
-        transpose, which is Fortran-ordered without a copy (K is symmetric; L^T is upper): 13 ms
-        at n = 1,050 where numpy's cholesky takes 22."""
+        """L of K (n, n), the samples' kernel matrix with their noise, of which only the lower
+        triangle is read (the models build only that: :func:`stmcts.gp.se_kernel_lower`). LAPACK
+        is called on the transpose, which is Fortran-ordered without a copy (its upper triangle
+        is K's lower; L^T is upper): 13 ms at n = 1,050 where numpy's cholesky takes 22."""
         n = self.n
         U, info = dpotrf(K.T, lower=0) if n else (np.zeros((0, 0)), 0)  # (clean=1: zeros below U's diagonal)
         L = U.T if info == 0 else robust_cholesky(K)  # robust_cholesky: with jitter, as every factor here

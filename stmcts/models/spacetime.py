@@ -60,6 +60,16 @@ class SpaceTimeModel:
         K *= np.exp(-0.5 * (dt / self.time_lengthscale) ** 2)
         return K
 
+    def _kernel_lower(self, X: np.ndarray, t: np.ndarray, block: int = 128) -> np.ndarray:
+        """The samples' kernel matrix in its lower triangle, zeros above (what the factorisation
+        reads; :func:`stmcts.gp.se_kernel_lower`): the same bits as :meth:`kernel` there."""
+        n = X.shape[0]
+        K = np.zeros((n, n))
+        for r0 in range(0, n, block):
+            r1 = min(n, r0 + block)
+            K[r0:r1, :r1] = self.kernel(X[r0:r1], t[r0:r1], X[:r1], t[:r1])
+        return K
+
     def _advance(self, t: int) -> None:
         if t > self._now:
             self._now = t
@@ -90,7 +100,7 @@ class SpaceTimeModel:
         s = self.s
         if self._post is None:
             if s.L is None:
-                K = self.kernel(s.X, s.t, s.X, s.t)
+                K = self._kernel_lower(s.X, s.t)
                 K[np.diag_indices_from(K)] += self.noise_var
                 s.factorise(K)
             scale, alpha, lml = s.solve()

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from stmcts.components import check
-from stmcts.gp import CholeskyFactor, Posterior, se_kernel
+from stmcts.gp import CholeskyFactor, Posterior, se_kernel, se_kernel_lower
 from stmcts.models.protocol import ModelContext
 from stmcts.models.samples import Samples
 
@@ -106,7 +106,7 @@ class TransportModel:
         s = self.s
         if self._post is None:
             if s.L is None:
-                K = se_kernel(s.X, s.X, self.lengthscale, self.signal_var)
+                K = se_kernel_lower(s.X, self.lengthscale, self.signal_var)  # the triangle the factorisation reads
                 K[np.diag_indices_from(K)] += self.noise_var + self._extra_noise(self._now - s.t)
                 s.factorise(K)
             scale, alpha, lml = s.solve()

@@ -146,6 +146,31 @@ def test_transport_applies_the_shift_exactly_once():
     assert transport.data_time(t + 1) == t + 1 and window.data_time(t + 1) == t
 
 
+def test_the_long_memory_kernel_matrices_are_built_in_the_triangle_their_factorisation_reads():
+    """The transport and space-time models build only K's lower triangle: there it has the bits
+    of the full kernel (and matches the kernel written out), and the factor is the full matrix's
+    to the bit, with LAPACK's and numpy's factorisations alike."""
+    from scipy.linalg.lapack import dpotrf
+
+    from stmcts.gp import se_kernel_lower
+
+    rng = np.random.default_rng(3)
+    X, t = rng.uniform(-60, 60, (300, 2)), rng.integers(0, 9, 300)
+    full = se_kernel(X, X, ELL, SF2)
+    d2 = ((X[:, None, :] - X[None, :, :]) ** 2).sum(-1)
+    np.testing.assert_allclose(full, SF2 * np.exp(-d2 / (2 * ELL**2)), rtol=1e-13, atol=1e-300)
+    st = SpaceTimeModel(time_lengthscale=3.0)
+    st.lengthscale, st.signal_var = ELL, SF2
+    for lower, K in [(se_kernel_lower(X, ELL, SF2), full), (st._kernel_lower(X, t, block=64), st.kernel(X, t, X, t))]:
+        below = np.tril_indices(300)
+        assert np.array_equal(lower[below], K[below])
+        assert not np.any(lower[np.triu_indices(300, 130)])  # zeros above, beyond the diagonal blocks
+        lower[np.diag_indices(300)] += SN2
+        K = K + SN2 * np.eye(300)
+        assert np.array_equal(dpotrf(lower.T, lower=0)[0], dpotrf(K.T, lower=0)[0])
+        assert np.array_equal(np.linalg.cholesky(lower), np.linalg.cholesky(K))
+
+
 def test_compressed_arv_is_within_its_documented_bound_of_the_full_conditioning():
     """A transport posterior of some 800 samples: the explained covariance from the anchors is
     within 2e-6 of the prior variance of the full conditioning, for points up to 17 m from the
