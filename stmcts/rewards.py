@@ -379,7 +379,7 @@ def compress(gp, centre: np.ndarray, half_width: float = ANCHOR_HALF_WIDTH, rank
     the largest), so the data enter only through the r × r matrix C = K_ZZ^+ (F K_DZ)^T (F K_DZ)
     K_ZZ^+ = R_0^T R_0 (R_0 = R_W K_ZZ^+, R_W^T R_W = (F K_DZ)^T (F K_DZ) by a pivoted Cholesky).
     Interpolating a Gaussian from Gaussians is ill-conditioned, which sets the floor: in the
-    states measured the explained covariance k(X, D)(K + Σ)^{-1}k(D, X) was within 1.4e-6 σ_f²
+    states measured the explained covariance k(X, D)(K + Σ)^{-1}k(D, X) was within 2.1e-6 σ_f²
     of the full conditioning up to 17 m from the robot (final decisions of transport missions;
     a review found up to 5e-6 for a synthetic track of 900 samples, and about as much with the
     old anchors), up to 1e-5 at the square's edge; a test holds one state to 2e-6. That is

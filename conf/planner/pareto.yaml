@@ -9,6 +9,6 @@ time_budget_ms: null
 backup: sum  # sum (the paper) | horizon
 horizon: null  # edges from the root with backup=horizon; null: 1 + rollout_depth
 tie_tolerance: 1.0e-06  # values closer than this are ties (0: exact)
-arv_compress_above: 64  # more samples: ARV data compressed onto 196 anchors (about 1e-6 sigma_f^2 from the exact in the states measured); null: exact
+arv_compress_above: 64  # more samples: ARV data compressed onto 196 anchors (up to about 2e-6 sigma_f^2 from the exact within 17 m of the robot in the states measured); null: exact
 core: compiled  # compiled (Numba) | python (the reference search)
 scale_floor: 0.0  # floor on the hotspot objective's span, in sensor-noise std per edge (0: none)

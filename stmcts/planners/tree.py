@@ -63,8 +63,8 @@ class TreePlanner:
     arv_compress_above: with more samples than this (a long-memory model), the ARV's data part
         is compressed onto 196 anchors around the robot where that makes the search cheaper
         (:data:`stmcts.rewards.FEW_ANCHORS`; :func:`stmcts.rewards.compress`: the explained
-        covariance within 1.4e-6 of the prior variance up to 17 m from the robot in the states
-        measured, 2e-6 tested); null: always exact.
+        covariance within 2.1e-6 of the prior variance up to 17 m from the robot in the states
+        measured, 2e-6 tested in one); null: always exact.
     core: compiled (the Numba search, :mod:`stmcts.planners.core`; the default) or python (the
         reference search; also used where the compiled one does not apply: a time budget).
     """

@@ -147,28 +147,46 @@ def test_transport_applies_the_shift_exactly_once():
 
 
 def test_the_long_memory_kernel_matrices_are_built_in_the_triangle_their_factorisation_reads():
-    """The transport and space-time models build only K's lower triangle: there it has the bits
-    of the full kernel (and matches the kernel written out), and the factor is the full matrix's
-    to the bit, with LAPACK's and numpy's factorisations alike."""
+    """The transport and space-time models build only K's lower triangle, in blocks of 128 rows,
+    zeros above (their own factorisation reads nothing else). Past one block (here 7 steps of
+    36 samples): the lower triangle has the bits of the full kernel and matches the kernel
+    written out, and each model's factor is the dense matrix's to the bit; so is the jittered
+    factor of a matrix that needs jitter (repeated points, no noise), zeros above and all."""
     from scipy.linalg.lapack import dpotrf
 
-    from stmcts.gp import se_kernel_lower
+    from stmcts.gp import robust_cholesky, se_kernel_lower
+    from stmcts.models.samples import Samples
 
-    rng = np.random.default_rng(3)
-    X, t = rng.uniform(-60, 60, (300, 2)), rng.integers(0, 9, 300)
-    full = se_kernel(X, X, ELL, SF2)
-    d2 = ((X[:, None, :] - X[None, :, :]) ** 2).sum(-1)
-    np.testing.assert_allclose(full, SF2 * np.exp(-d2 / (2 * ELL**2)), rtol=1e-13, atol=1e-300)
-    st = SpaceTimeModel(time_lengthscale=3.0)
-    st.lengthscale, st.signal_var = ELL, SF2
-    for lower, K in [(se_kernel_lower(X, ELL, SF2), full), (st._kernel_lower(X, t, block=64), st.kernel(X, t, X, t))]:
-        below = np.tril_indices(300)
+    fc = ForecastCurrent(VortexCurrent(), Grid(), spawn_streams(5)[0], 0.0)
+    st, tr = SpaceTimeModel(time_lengthscale=3.0, min_correlation=1e-6), TransportModel(memory=10)
+    for model in (st, tr):
+        model.reset(context(fc))
+        feed(model, steps=7, per_step=9)
+        post, s = model.at(7), model.s
+        assert s.n > 128
+        X, t = s.X, s.t
+        dense = SF2 * np.exp(-((X[:, None, :] - X[None, :, :]) ** 2).sum(-1) / (2 * ELL**2))
+        if model is st:
+            dense *= np.exp(-0.5 * ((t[:, None] - t[None, :]) / 3.0) ** 2)
+            K, lower = st.kernel(X, t, X, t), st._kernel_lower(X, t)
+        else:
+            K, lower = se_kernel(X, X, ELL, SF2), se_kernel_lower(X, ELL, SF2)
+        np.testing.assert_allclose(K, dense, rtol=1e-13, atol=1e-300)
+        below = np.tril_indices(s.n)
         assert np.array_equal(lower[below], K[below])
-        assert not np.any(lower[np.triu_indices(300, 130)])  # zeros above, beyond the diagonal blocks
-        lower[np.diag_indices(300)] += SN2
-        K = K + SN2 * np.eye(300)
-        assert np.array_equal(dpotrf(lower.T, lower=0)[0], dpotrf(K.T, lower=0)[0])
-        assert np.array_equal(np.linalg.cholesky(lower), np.linalg.cholesky(K))
+        assert not np.any(lower[np.triu_indices(s.n, 128)])  # zeros above, beyond the diagonal blocks
+        K[np.diag_indices(s.n)] += SN2
+        assert np.array_equal(s.L, dpotrf(K.T, lower=0)[0].T)  # the model's factor, from its triangle
+        np.testing.assert_allclose(s.L, np.linalg.cholesky(dense + SN2 * np.eye(s.n)), rtol=0, atol=1e-12)
+        assert post.factor().L is s.L
+    X = np.repeat(np.random.default_rng(6).uniform(-30, 30, (100, 2)), 2, axis=0)  # 200 > one block
+    lower, K = se_kernel_lower(X, 4.0, 1.0), se_kernel(X, X, 4.0, 1.0)
+    s = Samples(normalize_y=False)
+    s.append(X, np.zeros(200), 0)
+    s.factorise(lower)
+    assert dpotrf(K.T, lower=0)[1] != 0  # LAPACK fails: the jittered fallback ran
+    assert np.array_equal(s.L, robust_cholesky(K))
+    np.testing.assert_allclose(s.L @ s.L.T, K, atol=1e-5)
 
 
 def test_compressed_arv_is_within_its_documented_bound_of_the_full_conditioning():
