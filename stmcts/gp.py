@@ -57,16 +57,21 @@ def se_kernel(A: np.ndarray, B: np.ndarray, lengthscale: float, signal_var: floa
     return k
 
 
-def se_kernel_lower(X: np.ndarray, lengthscale: float, signal_var: float, block: int = 128) -> np.ndarray:
-    """k(X, X) (n, n) in its lower triangle (and the diagonal blocks' upper part), zeros above:
-    what a Cholesky factorisation reads. Half the exponentials of :func:`se_kernel`, and each
-    entry it computes has the same bits as there."""
-    n = X.shape[0]
+def lower_blocks(n: int, rows, block: int = 128) -> np.ndarray:
+    """A symmetric (n, n) matrix in its lower triangle (and the diagonal blocks' upper part),
+    zeros above, from rows(r0, r1) = its block [r0:r1, :r1]: what a Cholesky factorisation
+    reads, for about half the entries."""
     K = np.zeros((n, n))
     for r0 in range(0, n, block):
         r1 = min(n, r0 + block)
-        K[r0:r1, :r1] = se_kernel(X[r0:r1], X[:r1], lengthscale, signal_var)
+        K[r0:r1, :r1] = rows(r0, r1)
     return K
+
+
+def se_kernel_lower(X: np.ndarray, lengthscale: float, signal_var: float, block: int = 128) -> np.ndarray:
+    """k(X, X) by :func:`lower_blocks`: half the exponentials of :func:`se_kernel`, each entry
+    with the same bits as there."""
+    return lower_blocks(X.shape[0], lambda r0, r1: se_kernel(X[r0:r1], X[:r1], lengthscale, signal_var), block)
 
 
 def robust_cholesky(K: np.ndarray) -> np.ndarray:

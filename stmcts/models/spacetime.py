@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from stmcts.components import check, finite, positive
-from stmcts.gp import CholeskyFactor, Posterior, se_kernel
+from stmcts.gp import CholeskyFactor, Posterior, lower_blocks, se_kernel
 from stmcts.models.protocol import ModelContext
 from stmcts.models.samples import Samples
 
@@ -62,13 +62,8 @@ class SpaceTimeModel:
 
     def _kernel_lower(self, X: np.ndarray, t: np.ndarray, block: int = 128) -> np.ndarray:
         """The samples' kernel matrix in its lower triangle, zeros above (what the factorisation
-        reads; :func:`stmcts.gp.se_kernel_lower`): the same bits as :meth:`kernel` there."""
-        n = X.shape[0]
-        K = np.zeros((n, n))
-        for r0 in range(0, n, block):
-            r1 = min(n, r0 + block)
-            K[r0:r1, :r1] = self.kernel(X[r0:r1], t[r0:r1], X[:r1], t[:r1])
-        return K
+        reads; :func:`stmcts.gp.lower_blocks`): the same bits as :meth:`kernel` there."""
+        return lower_blocks(X.shape[0], lambda r0, r1: self.kernel(X[r0:r1], t[r0:r1], X[:r1], t[:r1]), block)
 
     def _advance(self, t: int) -> None:
         if t > self._now:
