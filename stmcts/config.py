@@ -178,6 +178,10 @@ class OutputConfig:
     resume: bool = True
     # A folder that holds another run (another seed or settings) is refused; true clears it first.
     overwrite: bool = False
+    # The NLPD's predictive variance with more than 64 samples: coarse (exact on a grid of spacing
+    # l/2, its logarithm interpolated bicubically: every step within 3% of the exact NLPD in the
+    # missions measured, docs/models.md) or exact on the 1 m grid (a transport mission 2.9x as long).
+    nlpd_variance: str = "coarse"
 
     def steps(self, mission_steps: int) -> list[int]:
         """The snapshot steps of a mission of `mission_steps` steps."""
@@ -209,6 +213,8 @@ class Config:
         # Snapshot steps past the end of a shorter mission are simply not reached.
         snaps = self.output.snapshot_steps
         check(snaps is None or all(s >= 0 for s in snaps), "output.snapshot_steps", snaps, "null or integers >= 0")
+        check(self.output.nlpd_variance in ("coarse", "exact"), "output.nlpd_variance", self.output.nlpd_variance,
+              "'coarse' or 'exact'")
         check(self.mission.steps <= 100_000, "mission.steps", self.mission.steps, "at most 100,000")
         check(self.mission.actions_per_step <= 1_000, "mission.actions_per_step", self.mission.actions_per_step, "at most 1,000")
 

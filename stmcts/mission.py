@@ -66,20 +66,24 @@ def planner_name(planner) -> str:
 EXACT_VARIANCE_MAX_N = 64
 
 
-def predictive_variance_on_grid(gp, grid: Grid) -> np.ndarray:
+def predictive_variance_on_grid(gp, grid: Grid, exact: bool = False) -> np.ndarray:
     """(ny, nx) predictive variance of a new observation on the grid, latent plus noise [units of
-    f²]: exact for up to EXACT_VARIANCE_MAX_N samples; above, exact on a grid of spacing about
-    l/2 and its logarithm interpolated bilinearly in between (the NLPD then moves by at most
-    2e-3 nats, tested)."""
+    f²]: exact for up to EXACT_VARIANCE_MAX_N samples, or with `exact`; above, exact on a grid of
+    spacing about l/2 and its logarithm interpolated in between by a bicubic spline. Against the exact 1 m grid,
+    over 20 MPTS missions with each long-memory model, every step's NLPD was within 2.9% (0.53
+    nats) of the exact one and every mission's mean NLPD within 0.021 nats; bilinear
+    interpolation, used before, was off by up to 19% (4.8 nats) and 1.0 (docs/models.md)."""
     noise = gp.noise_var * gp.y_scale_**2
-    if gp.n <= EXACT_VARIANCE_MAX_N:
+    if exact or gp.n <= EXACT_VARIANCE_MAX_N:
         return gp.predict_var_grid(grid.axis) + noise
     step = max(1, int(round(gp.lengthscale / 2.0 / grid.spacing)))
     coarse = Grid(grid.lo, grid.lo + step * grid.spacing * ((grid.shape[0] - 1 + step - 1) // step), step * grid.spacing)
-    log_var = np.log(gp.predict_var_grid(coarse.axis) + noise)
-    from stmcts.world.grid import Bilinear
+    log_var = np.log(gp.predict_var_grid(coarse.axis) + noise)  # (ny, nx) on coarse.axis × coarse.axis
+    from scipy.interpolate import RectBivariateSpline
 
-    return np.exp(Bilinear(log_var, coarse)(grid.points())).reshape(grid.shape)
+    order = min(3, coarse.axis.size - 1)
+    spline = RectBivariateSpline(coarse.axis, coarse.axis, log_var, kx=order, ky=order)  # interpolating (s = 0)
+    return np.exp(spline(grid.axis, grid.axis))
 
 
 def nlpd(truth: np.ndarray, mean: np.ndarray, var: np.ndarray) -> float:
@@ -177,7 +181,7 @@ def run_mission(
             log.samples.extend(dict(step=t, action=s, x=float(a), y=float(b), value=float(v)) for (a, b), v in zip(X, y))
         gp = model.at(t)
         estimate = gp.predict_mean_grid(grid.axis).ravel()
-        variance = predictive_variance_on_grid(gp, grid).ravel()
+        variance = predictive_variance_on_grid(gp, grid, cfg.output.nlpd_variance == "exact").ravel()
         truth = truth_field.density(state, grid_pts)
         centres = truth_field.centres(state)
         which, distance = nearest(centres, pose)

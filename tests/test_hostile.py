@@ -163,6 +163,7 @@ def test_resume_matches_overrides_in_any_order(cli, tmp_path):
     (["env.field.hotspots.0.variance=1e-320"], "env.field.hotspots.0.variance=1e-320 is not allowed"),
     (["sensor.noise_std=1e200"], "sensor.noise_std=1e+200 is not allowed"),
     (["mission.steps=1e9"], "mission.steps"),
+    (["output.nlpd_variance=fine"], "output.nlpd_variance='fine' is not allowed: 'coarse' or 'exact'"),
 ])
 def test_values_beyond_what_the_code_handles_are_one_line(cli, tmp_path, args, needle):
     t = time.time()
@@ -347,7 +348,7 @@ def test_a_full_disk_is_one_line_and_keeps_the_completed_steps(tmp_path):
 KEYS = ["seed", "planner", "planner.iterations", "planner.lookahead", "planner.tie_tolerance", "mission.steps",
         "env.bounds", "env.grid_spacing", "forecast.noise_std", "forecast.error", "robot.start", "primitives.count",
         "gp.lengthscale", "model", "model.window", "scenario", "env/current", "hydra.run.dir", "output.snapshot_steps",
-        "sensor.noise_std", "nope", "planner.nope"]
+        "output.nlpd_variance", "sensor.noise_std", "nope", "planner.nope"]
 VALUES = st.one_of(
     st.integers(-10**20, 10**20).map(str), st.floats(allow_nan=True, allow_infinity=True).map(repr),
     st.sampled_from(["", "null", "true", "[]", "[1,2]", "[1,2,3]", "abc", "mpts", "uct", "cell", "'x y'", "{a:1}", "${nope}",

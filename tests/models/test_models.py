@@ -12,6 +12,7 @@ from sklearn.gaussian_process.kernels import RBF, ConstantKernel
 
 from stmcts.config import Config, ForecastConfig, MissionConfig
 from stmcts.gp import GaussianProcess, se_kernel
+from stmcts.io import tables
 from stmcts.mission import make_library, nlpd, predictive_variance_on_grid, run_mission
 from stmcts.models.protocol import ModelContext
 from stmcts.models.spacetime import SpaceTimeModel
@@ -417,6 +418,24 @@ def test_the_coarse_variance_moves_the_nlpd_by_less_than_2e3_nats():
     a = nlpd(truth, mean, exact.ravel() + noise)
     b = nlpd(truth, mean, approx.ravel())
     assert gp.n > 256 and abs(a - b) < 2e-3
+
+
+def test_the_coarse_variance_holds_a_transport_missions_nlpd_to_the_exact_one():
+    """Samples along the robot's track with their noise grown by age: the variance dips sharply near the
+    track, where the model is most confident and the NLPD most sensitive. Bilinear interpolation of
+    the coarse grid's log variance (until the spline) moved these NLPDs by up to 1.1% (3.6 nats of
+    about 300); the spline by 2e-4. The option changes only the nlpd column."""
+    from test_parts import compose
+
+    steps = ["model=transport", "model.memory=10", "mission.steps=16", "planner.iterations=50"]
+    coarse = tables(run_mission(compose([*steps, "output.nlpd_variance=coarse"])))
+    exact = tables(run_mission(compose([*steps, "output.nlpd_variance=exact"])))
+    a, b = coarse["metrics"], exact["metrics"]
+    assert b["n_samples"].max() > 256  # the coarse grid was used
+    assert coarse["trajectory"].equals(exact["trajectory"]) and a.drop(columns=["nlpd", "plan_seconds"]).equals(
+        b.drop(columns=["nlpd", "plan_seconds"]))
+    relative = np.abs(a["nlpd"] - b["nlpd"]) / np.maximum(np.abs(b["nlpd"]), 1.0)
+    assert relative.max() < 1e-3 and not a["nlpd"].equals(b["nlpd"])
 
 
 @pytest.mark.parametrize("model", [WindowModel(), TransportModel(memory=5), SpaceTimeModel()])

@@ -227,3 +227,28 @@ def test_runs_of_an_older_version_without_a_newer_key_are_not_a_separate_group(c
     t = pd.read_csv(tmp_path / "figs" / "summary.csv")
     assert list(t["group"].unique()) == ["default"]
     assert set(t["n_seeds"]) == {4}
+
+
+def test_nlpd_accuracy_pairs_the_coarse_and_exact_runs_and_reports_their_difference(cli, tmp_path, capsys):
+    import importlib.util
+
+    from conftest import ROOT
+
+    r = cli(["run", "-m", "model=transport", "model.memory=10", "mission.steps=8", "mission.actions_per_step=3",
+             "planner.iterations=10", "output.nlpd_variance=coarse,exact", "seed=0,1", "hydra.sweep.dir=s"])
+    assert r.returncode == 0, r.stderr
+    spec = importlib.util.spec_from_file_location("nlpd_accuracy", ROOT / "scripts" / "nlpd_accuracy.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    runs = script._runs([tmp_path / "s"])
+    assert len(runs) == 2 and all(set(v) == {"coarse", "exact"} for v in runs.values())
+    coarse = next(iter(runs.values()))["coarse"]
+    assert coarse["n_samples"].max() > 64  # the coarse grid was used
+    assert script.main([str(tmp_path / "s")]) == 0
+    out = capsys.readouterr().out
+    assert "2 pairs; other columns differ in 0" in out and "largest relative to the step's NLPD" in out
+    (folder,) = [p for p in (tmp_path / "s").iterdir() if p.name.startswith("0_")]
+    m = pd.read_parquet(folder / "metrics.parquet")
+    m.loc[1, "rmse"] *= 2  # a pair that differs in more than the NLPD fails the check
+    m.to_parquet(folder / "metrics.parquet")
+    assert script.main([str(tmp_path / "s")]) == 1
