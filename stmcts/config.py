@@ -180,7 +180,7 @@ class OutputConfig:
     overwrite: bool = False
     # The NLPD's predictive variance with more than 64 samples: coarse (exact on a grid of spacing
     # l/2, its logarithm interpolated bicubically: every step within 3% of the exact NLPD in the
-    # missions measured, docs/models.md) or exact on the 1 m grid (a transport mission 2.9x as long).
+    # MPTS missions measured, docs/models.md) or exact on the 1 m grid (a transport mission 2.9x as long).
     nlpd_variance: str = "coarse"
 
     def steps(self, mission_steps: int) -> list[int]:

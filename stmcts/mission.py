@@ -64,26 +64,35 @@ def planner_name(planner) -> str:
 #: default window model (5 actions' samples, about 35) stays exact; the space-time model's 200-odd
 #: samples took 57 ms a step exactly, half its mission's time, when this was 256.
 EXACT_VARIANCE_MAX_N = 64
+#: The coarse grid keeps at least this many intervals a side (31 points on the default 150 m
+#: square at l = 10 m): with a length scale of a third of the square or more, l/2 alone would
+#: leave 2 or 3 points and one polynomial patch over the whole field (off by up to 90%).
+COARSE_INTERVALS_MIN = 30
 
 
 def predictive_variance_on_grid(gp, grid: Grid, exact: bool = False) -> np.ndarray:
     """(ny, nx) predictive variance of a new observation on the grid, latent plus noise [units of
     f²]: exact for up to EXACT_VARIANCE_MAX_N samples, or with `exact`; above, exact on a grid of
-    spacing about l/2 and its logarithm interpolated in between by a bicubic spline. Against the exact 1 m grid,
-    over 20 MPTS missions with each long-memory model, every step's NLPD was within 2.9% (0.53
-    nats) of the exact one and every mission's mean NLPD within 0.021 nats; bilinear
-    interpolation, used before, was off by up to 19% (4.8 nats) and 1.0 (docs/models.md)."""
+    spacing about l/2 (at least COARSE_INTERVALS_MIN intervals a side) and its logarithm
+    interpolated in between by a bicubic spline, held to [noise, prior + noise] (a spline can
+    overshoot a dip). Against the exact 1 m grid, in 20 MPTS missions with each long-memory
+    model, every step's NLPD was within 2.9% of the exact one (0.53 nats) and every mission's mean
+    NLPD within 0.021 nats; bilinear interpolation, used before, was off by up to 4.8 nats and 19%
+    at a step and 1.0 nats in a mission's mean (docs/models.md)."""
     noise = gp.noise_var * gp.y_scale_**2
     if exact or gp.n <= EXACT_VARIANCE_MAX_N:
         return gp.predict_var_grid(grid.axis) + noise
-    step = max(1, int(round(gp.lengthscale / 2.0 / grid.spacing)))
-    coarse = Grid(grid.lo, grid.lo + step * grid.spacing * ((grid.shape[0] - 1 + step - 1) // step), step * grid.spacing)
+    N = grid.shape[0]
+    step = max(1, min(int(round(gp.lengthscale / 2.0 / grid.spacing)), (N - 1) // COARSE_INTERVALS_MIN))
+    coarse = Grid(grid.lo, grid.lo + step * grid.spacing * ((N - 1 + step - 1) // step), step * grid.spacing)
     log_var = np.log(gp.predict_var_grid(coarse.axis) + noise)  # (ny, nx) on coarse.axis × coarse.axis
     from scipy.interpolate import RectBivariateSpline
 
     order = min(3, coarse.axis.size - 1)
+    # the grid is square, so its one axis serves as y (the first index) and as x
     spline = RectBivariateSpline(coarse.axis, coarse.axis, log_var, kx=order, ky=order)  # interpolating (s = 0)
-    return np.exp(spline(grid.axis, grid.axis))
+    prior = gp.signal_var * gp.y_scale_**2 + noise
+    return np.exp(np.clip(spline(grid.axis, grid.axis), np.log(noise), np.log(prior)))
 
 
 def nlpd(truth: np.ndarray, mean: np.ndarray, var: np.ndarray) -> float:

@@ -18,6 +18,8 @@ import numpy as np
 
 #: Settings that never define a comparison group: the seed, where output goes, Hydra's own.
 IGNORED_PREFIXES = ("seed", "output.", "hydra.", "experiment")
+#: Keys under those prefixes that change a run's numbers, and so do define a group.
+RESULT_KEYS = ("output.nlpd_variance",)
 
 
 class PlotError(Exception):
@@ -58,7 +60,7 @@ def _parse_overrides(overrides: list) -> dict[str, str]:
 
 
 def _ignored(key: str) -> bool:
-    return key == "seed" or key.startswith(IGNORED_PREFIXES)
+    return key not in RESULT_KEYS and (key == "seed" or key.startswith(IGNORED_PREFIXES))
 
 
 def find_runs(paths: list[Path]) -> list[Path]:

@@ -404,7 +404,7 @@ def test_the_rank_truncation_of_the_compressed_data_loses_at_most_its_tolerance(
     assert cross <= RANK_TOL * gp.signal_var
 
 
-def test_the_coarse_variance_moves_the_nlpd_by_less_than_2e3_nats():
+def test_the_coarse_variance_moves_a_scattered_designs_nlpd_by_less_than_2e3_nats():
     rng = np.random.default_rng(4)
     X = rng.uniform(-60, 60, (400, 2))
     y = np.exp(-np.sum((X - [10, -20]) ** 2, axis=1) / 100.0) + 0.01 * rng.standard_normal(400)
@@ -418,6 +418,24 @@ def test_the_coarse_variance_moves_the_nlpd_by_less_than_2e3_nats():
     a = nlpd(truth, mean, exact.ravel() + noise)
     b = nlpd(truth, mean, approx.ravel())
     assert gp.n > 256 and abs(a - b) < 2e-3
+
+
+def test_a_long_length_scale_keeps_enough_coarse_points_and_the_variance_stays_above_the_noise():
+    """l = 400 m on the 150 m square: l/2 alone would leave 2 coarse points a side (the NLPD was
+    off by 90%); the coarse grid keeps 30 intervals. Nowhere is the variance below the noise."""
+    rng = np.random.default_rng(7)
+    X = rng.uniform(-70, 70, (200, 2))
+    y = np.sin(X[:, 0] / 60.0) + 0.01 * rng.standard_normal(200)
+    gp = GaussianProcess(400.0, 1.0, 1e-4).fit(X, y)
+    grid = Grid()
+    noise = gp.noise_var * gp.y_scale_**2
+    approx = predictive_variance_on_grid(gp, grid)
+    exact = gp.predict_var_grid(grid.axis) + noise
+    truth = np.sin(grid.points()[:, 0] / 60.0)
+    mean = gp.predict_mean_grid(grid.axis).ravel()
+    a, b = nlpd(truth, mean, exact.ravel()), nlpd(truth, mean, approx.ravel())
+    assert gp.n > 64 and abs(a - b) < 0.01 * max(abs(a), 1.0)
+    assert approx.min() >= noise and approx.max() <= gp.signal_var * gp.y_scale_**2 + noise
 
 
 def test_the_coarse_variance_holds_a_transport_missions_nlpd_to_the_exact_one():

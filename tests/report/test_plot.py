@@ -231,24 +231,35 @@ def test_runs_of_an_older_version_without_a_newer_key_are_not_a_separate_group(c
 
 def test_nlpd_accuracy_pairs_the_coarse_and_exact_runs_and_reports_their_difference(cli, tmp_path, capsys):
     import importlib.util
+    import shutil
 
     from conftest import ROOT
+    from stmcts.report.load import load_runs
 
     r = cli(["run", "-m", "model=transport", "model.memory=10", "mission.steps=8", "mission.actions_per_step=3",
              "planner.iterations=10", "output.nlpd_variance=coarse,exact", "seed=0,1", "hydra.sweep.dir=s"])
     assert r.returncode == 0, r.stderr
+    sweep = tmp_path / "s"
     spec = importlib.util.spec_from_file_location("nlpd_accuracy", ROOT / "scripts" / "nlpd_accuracy.py")
     script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(script)
-    runs = script._runs([tmp_path / "s"])
-    assert len(runs) == 2 and all(set(v) == {"coarse", "exact"} for v in runs.values())
-    coarse = next(iter(runs.values()))["coarse"]
-    assert coarse["n_samples"].max() > 64  # the coarse grid was used
-    assert script.main([str(tmp_path / "s")]) == 0
-    out = capsys.readouterr().out
-    assert "2 pairs; other columns differ in 0" in out and "largest relative to the step's NLPD" in out
-    (folder,) = [p for p in (tmp_path / "s").iterdir() if p.name.startswith("0_")]
-    m = pd.read_parquet(folder / "metrics.parquet")
+    folders = {(p.name.split("_")[0]): p for p in sweep.iterdir() if p.is_dir() and p.name[0].isdigit()}
+    read = {k: pd.read_parquet(p / "metrics.parquet") for k, p in folders.items()}  # jobs 0, 1: coarse; 2, 3: exact
+    assert read["0"]["n_samples"].max() > 64  # the coarse grid was used
+    d = [np.abs(read[c]["nlpd"].to_numpy() - read[e]["nlpd"].to_numpy()) for c, e in (("0", "2"), ("1", "3"))]
+    got = script.accuracy(script._runs([sweep]))
+    assert got["pairs"] == 2 and got["other"] == 0 and got["largest"] == max(x.max() for x in d) > 0
+    assert got["mean"] == pytest.approx(np.mean([x.mean() for x in d]), rel=1e-12)
+    assert got["mission"] == pytest.approx(max(abs(read[c]["nlpd"].mean() - read[e]["nlpd"].mean())
+                                               for c, e in (("0", "2"), ("1", "3"))), rel=1e-12)
+    assert script.main([str(sweep)]) == 0 and "2 pairs; other columns differ in 0" in capsys.readouterr().out
+    # the plots keep the two apart: the key changes the numbers
+    runs, _ = load_runs([sweep])
+    assert len({r.group for r in runs}) == 2 and all(dict(r.group).get("nlpd_variance") for r in runs)
+    # the same runs twice cannot be paired: which of them was meant is unknown
+    shutil.copytree(folders["0"], tmp_path / "again")
+    assert script.main([str(sweep), str(tmp_path / "again")]) == 2 and "the same run" in capsys.readouterr().err
+    m = read["0"].copy()
     m.loc[1, "rmse"] *= 2  # a pair that differs in more than the NLPD fails the check
-    m.to_parquet(folder / "metrics.parquet")
-    assert script.main([str(tmp_path / "s")]) == 1
+    m.to_parquet(folders["0"] / "metrics.parquet")
+    assert script.main([str(sweep)]) == 1
