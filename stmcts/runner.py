@@ -31,6 +31,22 @@ class _Interrupted(BaseException):
         self.signum = signum
 
 
+def _signal_of(e: BaseException) -> int | None:
+    """The signal that `e` stands for: an interruption itself, or one that C code (a compiled
+    function's dispatcher, between its return and the caller) re-raised as another exception,
+    ``SystemError: ... returned a result with an exception set``, with the interruption as its
+    cause. None: not an interruption."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if isinstance(e, _Interrupted):
+            return e.signum
+        if isinstance(e, KeyboardInterrupt):
+            return signal.SIGINT
+        e = e.__cause__
+    return None
+
+
 class _Signals:
     """SIGINT/SIGTERM handlers that hold a signal back while the tables are being written, so
     the files on disk and the manifest's steps_completed always describe the same steps; after
@@ -127,24 +143,26 @@ def run_to_folder(
         mlog = run_mission(cfg, on_step=on_step, progress=progress, name=name)
         with signals:
             complete(mlog)
-    except (_Interrupted, KeyboardInterrupt) as e:
+    except BaseException as e:
+        signum = _signal_of(e)
+        if signum is None:
+            if not isinstance(e, Exception):  # SystemExit and the like: not ours to record
+                raise
+            signals.fired = True
+            manifest["error"] = f"{type(e).__name__}: {e}"
+            try:
+                finish(io.Status.failed, state["steps"])
+            except OSError:  # a full disk: the manifest keeps its last good state
+                pass
+            raise
         signals.fired = True
-        signum = e.signum if isinstance(e, _Interrupted) else signal.SIGINT
         if state["steps"] == cfg.mission.steps and state["log"] is not None:  # every step written: it is complete
             complete(state["log"])
             log.warning("%s after the last step; %s holds the completed run", signal.Signals(signum).name, folder)
             return manifest
         finish(io.Status.interrupted, state["steps"])
         log.warning("%s after %d completed steps; %s keeps them", signal.Signals(signum).name, state["steps"], folder)
-        raise SystemExit(128 + signum)
-    except Exception as e:
-        signals.fired = True
-        manifest["error"] = f"{type(e).__name__}: {e}"
-        try:
-            finish(io.Status.failed, state["steps"])
-        except OSError:  # a full disk: the manifest keeps its last good state
-            pass
-        raise
+        raise SystemExit(128 + signum) from None
     finally:
         for sig, handler in previous.items():
             # after a signal, the rest of a burst must not interrupt the way out

@@ -104,3 +104,44 @@ def test_rerunning_a_sweep_finishes_only_what_is_missing(tmp_path):
     assert r.returncode == 0
     again = {n: (j / "metrics.parquet").stat().st_mtime_ns for n, j in jobs.items()}
     assert all(again[n] != after[n] for n in jobs)
+
+
+def test_a_signal_that_compiled_code_rethrows_as_a_system_error_is_still_the_interrupt(tmp_path, monkeypatch):
+    """A SIGINT whose handler runs inside a compiled function's dispatcher comes out as
+    ``SystemError: ... returned a result with an exception set``, the interruption as its cause
+    (seen once in CI: the run was marked failed, exit 1). It is the interruption: the run ends
+    ``interrupted`` with the steps it finished, exit 130. An error of its own is still a failure."""
+    import stmcts.mission
+    from stmcts.config import Config, MissionConfig
+    from stmcts.runner import run_to_folder
+
+    real = stmcts.mission.run_mission
+
+    def stopped_after_two_steps(cfg, on_step=None, **kw):
+        def step(log):
+            on_step(log)
+            if len(log.metrics) == 2:
+                interrupted_inside_compiled_code()
+        return real(cfg, on_step=step, **kw)
+
+    def interrupted_inside_compiled_code():
+        try:
+            signal.raise_signal(signal.SIGINT)  # the runner's handler raises its interruption here
+        except BaseException as e:
+            raise SystemError("CPUDispatcher(<function search_core>) returned a result with an exception set") from e
+
+    monkeypatch.setattr(stmcts.mission, "run_mission", stopped_after_two_steps)
+    cfg = Config(mission=MissionConfig(steps=5, actions_per_step=1))
+    with pytest.raises(SystemExit) as e:
+        run_to_folder(cfg, tmp_path / "run")
+    man = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    assert e.value.code == 130 and man["status"] == "interrupted" and man["steps_completed"] == 2
+    assert len(pd.read_parquet(tmp_path / "run" / "metrics.parquet")) == 2
+
+    def broken(cfg, on_step=None, **kw):
+        raise SystemError("a failure of its own")
+
+    monkeypatch.setattr(stmcts.mission, "run_mission", broken)
+    with pytest.raises(SystemError):
+        run_to_folder(cfg, tmp_path / "run2")
+    assert json.loads((tmp_path / "run2" / "manifest.json").read_text())["status"] == "failed"
