@@ -13,7 +13,7 @@ from sklearn.gaussian_process.kernels import RBF, ConstantKernel
 from stmcts.config import Config, ForecastConfig, MissionConfig
 from stmcts.gp import GaussianProcess, se_kernel
 from stmcts.io import tables
-from stmcts.mission import make_library, nlpd, predictive_variance_on_grid, run_mission
+from stmcts.mission import EXACT_VARIANCE_MAX_N, make_library, nlpd, predictive_variance_on_grid, run_mission
 from stmcts.models.protocol import ModelContext
 from stmcts.models.spacetime import SpaceTimeModel
 from stmcts.models.transport import TransportModel, position_variance_steps
@@ -449,7 +449,7 @@ def test_the_coarse_variance_holds_a_transport_missions_nlpd_to_the_exact_one():
     coarse = tables(run_mission(compose([*steps, "output.nlpd_variance=coarse"])))
     exact = tables(run_mission(compose([*steps, "output.nlpd_variance=exact"])))
     a, b = coarse["metrics"], exact["metrics"]
-    assert b["n_samples"].max() > 256  # the coarse grid was used
+    assert b["n_samples"].max() > EXACT_VARIANCE_MAX_N  # the coarse grid was used
     assert coarse["trajectory"].equals(exact["trajectory"]) and a.drop(columns=["nlpd", "plan_seconds"]).equals(
         b.drop(columns=["nlpd", "plan_seconds"]))
     relative = np.abs(a["nlpd"] - b["nlpd"]) / np.maximum(np.abs(b["nlpd"]), 1.0)
