@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from stmcts.preflight import identity
+
 KEY = "output.nlpd_variance="
 
 
@@ -40,9 +42,9 @@ def _runs(folders: list[Path]) -> dict[tuple[str, ...], dict[str, pd.DataFrame]]
             m = json.loads(manifest.read_text())
             if m.get("status") != "completed":
                 continue
-            overrides = [o for o in m.get("overrides", []) if not o.startswith("output.progress")]
+            overrides = identity(m.get("overrides", []))  # sorted, without the keys that say how to run
             mode = next((o[len(KEY):] for o in overrides if o.startswith(KEY)), "coarse")
-            rest = tuple(sorted(o for o in overrides if not o.startswith(KEY)))
+            rest = tuple(o for o in overrides if not o.startswith(KEY))
             runs = pairs.setdefault(rest, {})
             if mode in runs:
                 raise PairError(f"{manifest.parent} and {runs[mode][0]} are the same run ({mode}, {' '.join(rest)}): "

@@ -145,17 +145,16 @@ def run_to_folder(
             complete(mlog)
     except BaseException as e:
         signum = _signal_of(e)
-        if signum is None:
-            if not isinstance(e, Exception):  # SystemExit and the like: not ours to record
-                raise
-            signals.fired = True
+        if signum is None and not isinstance(e, Exception):  # SystemExit and the like: not ours to record
+            raise
+        signals.fired = True
+        if signum is None:  # a failure
             manifest["error"] = f"{type(e).__name__}: {e}"
             try:
                 finish(io.Status.failed, state["steps"])
             except OSError:  # a full disk: the manifest keeps its last good state
                 pass
             raise
-        signals.fired = True
         if state["steps"] == cfg.mission.steps and state["log"] is not None:  # every step written: it is complete
             complete(state["log"])
             log.warning("%s after the last step; %s holds the completed run", signal.Signals(signum).name, folder)

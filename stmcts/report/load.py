@@ -16,10 +16,13 @@ from typing import Any
 
 import numpy as np
 
-#: Settings that never define a comparison group: the seed, where output goes, Hydra's own.
-IGNORED_PREFIXES = ("seed", "output.", "hydra.", "experiment")
-#: Keys under those prefixes that change a run's numbers, and so do define a group.
-RESULT_KEYS = ("output.nlpd_variance",)
+from stmcts.preflight import HOW_NOT_WHAT
+
+#: Settings that never define a comparison group: the seed, Hydra's own, and the output keys
+#: that change no number in the tables (how to run; which snapshots to keep). Any other output
+#: key, such as output.nlpd_variance, does.
+IGNORED_PREFIXES = ("seed", "hydra.", "experiment")
+IGNORED_KEYS = (*HOW_NOT_WHAT, "output.snapshot_steps")
 
 
 class PlotError(Exception):
@@ -60,7 +63,7 @@ def _parse_overrides(overrides: list) -> dict[str, str]:
 
 
 def _ignored(key: str) -> bool:
-    return key not in RESULT_KEYS and (key == "seed" or key.startswith(IGNORED_PREFIXES))
+    return key == "seed" or key in IGNORED_KEYS or key.startswith(IGNORED_PREFIXES)
 
 
 def find_runs(paths: list[Path]) -> list[Path]:

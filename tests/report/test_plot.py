@@ -234,6 +234,7 @@ def test_nlpd_accuracy_pairs_the_coarse_and_exact_runs_and_reports_their_differe
     import shutil
 
     from conftest import ROOT
+    from stmcts.mission import EXACT_VARIANCE_MAX_N
     from stmcts.report.load import load_runs
 
     r = cli(["run", "-m", "model=transport", "model.memory=10", "mission.steps=8", "mission.actions_per_step=3",
@@ -245,7 +246,7 @@ def test_nlpd_accuracy_pairs_the_coarse_and_exact_runs_and_reports_their_differe
     spec.loader.exec_module(script)
     folders = {(p.name.split("_")[0]): p for p in sweep.iterdir() if p.is_dir() and p.name[0].isdigit()}
     read = {k: pd.read_parquet(p / "metrics.parquet") for k, p in folders.items()}  # jobs 0, 1: coarse; 2, 3: exact
-    assert read["0"]["n_samples"].max() > 64  # the coarse grid was used
+    assert read["0"]["n_samples"].max() > EXACT_VARIANCE_MAX_N  # the coarse grid was used
     d = [np.abs(read[c]["nlpd"].to_numpy() - read[e]["nlpd"].to_numpy()) for c, e in (("0", "2"), ("1", "3"))]
     got = script.accuracy(script._runs([sweep]))
     assert got["pairs"] == 2 and got["other"] == 0 and got["largest"] == max(x.max() for x in d) > 0
