@@ -92,10 +92,18 @@ class ForecastConfig:
 class RobotConfig:
     start: list[float] = field(default_factory=lambda: [-20.0, -40.0])  # [m]
     heading: float = 1.5707963267948966  # [rad]; north, i.e. not pointed at the hotspot
+    # The kidnapped robot: at the start of this step the robot is moved relocate_distance from the
+    # nearest hotspot's centre (stmcts.mission.relocate), its belief kept; null: never.
+    relocate_at: Optional[int] = None
+    relocate_distance: float = 80.0  # [m]
 
     def __post_init__(self) -> None:
         check(len(self.start) == 2 and all(finite(v) for v in self.start), "robot.start", self.start, "two finite numbers [x, y]")
         check(finite(self.heading), "robot.heading", self.heading, "a finite angle in radians")
+        if self.relocate_at is not None:
+            check(self.relocate_at >= 1, "robot.relocate_at", self.relocate_at, "null or a step >= 1")
+        check(finite(self.relocate_distance) and self.relocate_distance > 0, "robot.relocate_distance",
+              self.relocate_distance, "a distance > 0 [m]")
 
 
 @dataclass
@@ -210,6 +218,9 @@ class Config:
         lo, hi = self.env.bounds
         x, y = self.robot.start
         check(lo <= x <= hi and lo <= y <= hi, "robot.start", self.robot.start, f"a point inside env.bounds=[{lo}, {hi}]²")
+        r = self.robot.relocate_distance
+        check(r < (hi - lo) * math.sqrt(2.0), "robot.relocate_distance", r,
+              f"a distance shorter than the field's diagonal ({(hi - lo) * math.sqrt(2.0):g} m)")
         # Snapshot steps past the end of a shorter mission are simply not reached.
         snaps = self.output.snapshot_steps
         check(snaps is None or all(s >= 0 for s in snaps), "output.snapshot_steps", snaps, "null or integers >= 0")

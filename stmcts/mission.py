@@ -7,6 +7,7 @@ metrics of step t are recorded and the hotspot moves, m_{t+1} = m_t + v(t, m_t).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -18,7 +19,7 @@ from stmcts.gp import Bounds, GaussianProcess
 from stmcts.models.protocol import ModelContext
 from stmcts.planners.protocol import PlannerContext, View
 from stmcts.primitives import PrimitiveLibrary
-from stmcts.world.fields import nearest
+from stmcts.world.fields import in_range, nearest
 from stmcts.world.forecast import ForecastCurrent
 from stmcts.world.grid import Grid, rmse
 from stmcts.world.sensor import Sensor
@@ -115,6 +116,21 @@ def _recover(library: PrimitiveLibrary, pose: np.ndarray, lo: float, hi: float, 
     )
 
 
+def relocate(pose: np.ndarray, centre: np.ndarray, distance: float, lo: float, hi: float, margin: float) -> np.ndarray:
+    """The kidnapped robot's new pose: `distance` from the hotspot's `centre`, on the bearing from
+    the centre closest to the robot's own (turned by the fewest degrees, alternately either way)
+    for which the point is at least `margin` inside the field; the heading kept."""
+    bearing = math.atan2(pose[1] - centre[1], pose[0] - centre[0])
+    for turn in range(181):
+        for sign in (1, -1) if turn else (1,):
+            a = bearing + sign * math.radians(turn)
+            x, y = centre[0] + distance * math.cos(a), centre[1] + distance * math.sin(a)
+            if lo + margin <= x <= hi - margin and lo + margin <= y <= hi - margin:
+                return np.array([x, y, pose[2]])
+    raise MissionError(f"robot.relocate_distance={distance:g}: no point that far from the hotspot at "
+                       f"({centre[0]:g}, {centre[1]:g}) lies inside the field")
+
+
 def run_mission(
     cfg: Config,
     on_step: Callable[[MissionLog], None] | None = None,
@@ -156,6 +172,11 @@ def run_mission(
 
         bar = tqdm(total=cfg.mission.steps, desc=f"{label} seed {cfg.seed}", unit="step", leave=False)
     for t in range(cfg.mission.steps):
+        relocated = t == cfg.robot.relocate_at
+        if relocated:
+            centres = truth_field.centres(state)
+            pose = relocate(pose, centres[nearest(centres, pose)[0]], cfg.robot.relocate_distance, lo, hi,
+                            cfg.primitives.radius)
         plan_seconds = 0.0
         iterations = 0
         for s in range(cfg.mission.actions_per_step):
@@ -198,7 +219,8 @@ def run_mission(
         log.metrics.append(
             dict(
                 planner=label, seed=cfg.seed, step=t, rmse=rmse(estimate, truth), nlpd=nlpd(truth, estimate, variance),
-                distance=distance, nearest_hotspot=which,
+                distance=distance, nearest_hotspot=which, lost=not in_range(truth_field, state, pose, cfg.sensor.noise_std),
+                relocated=relocated,
                 robot_x=pose[0], robot_y=pose[1], robot_heading=pose[2],
                 hotspot_x=float(centres[which, 0]), hotspot_y=float(centres[which, 1]),
                 n_samples=gp.n, lengthscale=gp.lengthscale, signal_var=gp.signal_var, noise_var=gp.noise_var,

@@ -20,6 +20,7 @@ from scipy.linalg.lapack import dposv, dpotrf, dpstrf, dtrtri
 
 from stmcts.gp import GaussianProcess, robust_cholesky, se_kernel
 from stmcts.primitives import PrimitiveLibrary
+from stmcts.world.grid import Bilinear
 
 
 def arv(gp: GaussianProcess, X: np.ndarray, conditioned_on: np.ndarray | None = None) -> float:
@@ -121,7 +122,8 @@ class PathInformation:
 
     def __init__(self, gp: GaussianProcess, library: PrimitiveLibrary, centre: np.ndarray | None = None,
                  compress_above: int | None = None, half_width: float = ANCHOR_HALF_WIDTH,
-                 products: AnchorProducts | None = None):
+                 products: AnchorProducts | None = None, weights: Bilinear | None = None):
+        self.weights = weights  # interest w(x) in [0, 1] per point (planner.information=interest); None: ARV
         self.noise_var = gp.noise_var
         self.out_scale = gp.y_scale_**2
         self.lengthscale, self.signal_var = gp.lengthscale, gp.signal_var
@@ -151,10 +153,15 @@ class PathInformation:
             if np.max(np.abs(X[:, 0] - x)) > h or np.max(np.abs(X[:, 1] - y)) > h:
                 raise OutsideAnchors(f"a point {h:g} m or more from the anchors' centre")
 
-    def _arv(self, S: np.ndarray, B: np.ndarray) -> float:
+    def _arv(self, S: np.ndarray, B: np.ndarray, X: np.ndarray) -> float:
         """tr Σ(X) − tr(Σ(X) − S B^{-1} S) = tr(S B^{-1} S) = sum(S ∘ B^{-1} S)   (Eq. 4),
-        per point, in the units of y²."""
-        return max(float(np.vdot(S, spd_solve(B, S))) / S.shape[0] * self.out_scale, 0.0)
+        per point, in the units of y²; with `weights`, each point's own variance reduction
+        (S B^{-1} S)_jj counts w(x_j) times (:func:`interest_weights`)."""
+        T = spd_solve(B, S)
+        if self.weights is None:
+            return max(float(np.vdot(S, T)) / S.shape[0] * self.out_scale, 0.0)
+        reduction = np.einsum("ij,ji->i", S, T)  # (S B^{-1} S)_jj, point by point
+        return max(float(self.weights(X) @ reduction) / S.shape[0] * self.out_scale, 0.0)
 
     def _project(self, cond: Conditioning, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """V = L_P^{-1} K(P, X), as its data rows (n, m) and path rows (a, m)."""
@@ -169,7 +176,7 @@ class PathInformation:
         VD, VA = self._project(cond, X)
         S = self.blocks[k, :m, :m] - VD.T @ VD - VA.T @ VA  # Σ(X | P) = K(X, X) − V^T V   (Eq. 2)
         B = S + self.noise_eye[:m, :m]
-        return self._arv(S, B), ArvFactors(VD, VA, B)
+        return self._arv(S, B, X), ArvFactors(VD, VA, B)
 
     def extend(self, cond: Conditioning, factors: ArvFactors, X: np.ndarray) -> Conditioning:
         """The conditioning of the child that also observed the points X (m, 2) that
@@ -201,7 +208,7 @@ class PathInformation:
         WD, WA = self._project(cond, X)
         C = self.pairs[b, :mb, a, :m] - factors.VD.T @ WD - factors.VA.T @ WA
         S = self.blocks[a, :m, :m] - WD.T @ WD - WA.T @ WA - C.T @ spd_solve(factors.B, C)
-        return self._arv(S, S + self.noise_eye[:m, :m])
+        return self._arv(S, S + self.noise_eye[:m, :m], X)
 
 
 #: The error the rank truncation of the compressed data may add to the explained covariance

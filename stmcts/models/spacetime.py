@@ -42,8 +42,10 @@ class SpaceTimeModel:
 
     @property
     def memory(self) -> int:
-        """The oldest age [steps] a sample is kept at: exp(−a²/2l_t²) ≥ min_correlation."""
-        return int(math.floor(self.time_lengthscale * math.sqrt(-2.0 * math.log(self.min_correlation)) + 1e-9))
+        """The oldest age [steps] a sample is kept at: exp(−a²/2l_t²) ≥ min_correlation, and at
+        least 1, so that a step's first decision holds the last step's samples (as the window's 5
+        actions do)."""
+        return max(1, int(math.floor(self.time_lengthscale * math.sqrt(-2.0 * math.log(self.min_correlation)) + 1e-9)))
 
     def reset(self, ctx: ModelContext) -> None:
         self.ctx = ctx

@@ -50,9 +50,12 @@ def position_variance_steps(age: np.ndarray, kind: str, rho: float) -> np.ndarra
 
 @dataclass
 class TransportModel:
-    """Samples of the last `memory` steps, each carried to the present by the forecast current."""
+    """Samples of the last `memory` steps (counted at a step's first decision, before it samples),
+    each carried to the present by the forecast current."""
 
-    memory: int = 30  # [steps] a sample is kept
+    #: [steps] of samples held at a step's first decision: a sample taken at step t_i is dropped when
+    #: step t_i + memory + 1 begins, so memory=1 holds the last step's, as the window's 5 actions do
+    memory: int = 30
 
     def __post_init__(self) -> None:
         check(isinstance(self.memory, int) and 1 <= self.memory <= MAX_MEMORY, "memory", self.memory,
@@ -83,7 +86,7 @@ class TransportModel:
             if s.n:
                 s.X = s.X + self.ctx.forecast(self._now, s.X)
             self._now += 1
-            s.keep(self._now - s.t < self.memory)
+            s.keep(self._now - s.t <= self.memory)
             s.invalidate()
             self._post = None
 

@@ -209,22 +209,28 @@ def _valid(local, counts, pose, lo, hi, reach, out, scratch):
     return False
 
 
+@_inline
+def _bilinear(table, lo, spacing, n, x, y):
+    """The tabulated bilinear interpolant (stmcts.world.grid.Bilinear) at the point (x, y)."""
+    u = (x - lo) / spacing
+    v = (y - lo) / spacing
+    u = 0.0 if u < 0.0 else (n - 1.0 if u > n - 1.0 else u)  # (no min/max/int: each compiles)
+    v = 0.0 if v < 0.0 else (n - 1.0 if v > n - 1.0 else v)
+    i0 = np.int64(u)
+    j0 = np.int64(v)
+    i0 = n - 2 if i0 > n - 2 else i0
+    j0 = n - 2 if j0 > n - 2 else j0
+    fu, fv = u - i0, v - j0
+    c = j0 * (n - 1) + i0
+    return table[c, 0] + table[c, 1] * fu + table[c, 2] * fv + table[c, 3] * fu * fv
+
+
 @_jit
 def _hotspot_mean(table, lo, spacing, n, X, m):
-    """Mean over points X[:m] of the tabulated bilinear interpolant (stmcts.world.grid.Bilinear)."""
+    """Mean over points X[:m] of the tabulated bilinear interpolant (Bilinear.mean)."""
     total = 0.0
     for j in range(m):
-        u = (X[j, 0] - lo) / spacing
-        v = (X[j, 1] - lo) / spacing
-        u = 0.0 if u < 0.0 else (n - 1.0 if u > n - 1.0 else u)  # (no min/max/int: each compiles)
-        v = 0.0 if v < 0.0 else (n - 1.0 if v > n - 1.0 else v)
-        i0 = np.int64(u)
-        j0 = np.int64(v)
-        i0 = n - 2 if i0 > n - 2 else i0
-        j0 = n - 2 if j0 > n - 2 else j0
-        fu, fv = u - i0, v - j0
-        c = j0 * (n - 1) + i0
-        total += table[c, 0] + table[c, 1] * fu + table[c, 2] * fv + table[c, 3] * fu * fv
+        total += _bilinear(table, lo, spacing, n, X[j, 0], X[j, 1])
     return total / m
 
 
@@ -305,9 +311,9 @@ def _tri_inv(L, m, out):
             out[i, j] = s / L[i, i]
 
 
-@_jit
-def _arv_of(S, m, noise, out_scale, Lw, Xw):
-    """tr(S B^{-1} S)/m · out_scale with B = S + σ² I (Eq. 4), ≥ 0."""
+@_inline
+def _noisy_solve(S, m, noise, Lw, Xw):
+    """Xw = B^{-1} S with B = S + σ² I (Lw: B's factor)."""
     B = _scratch(m, m)
     for i in range(m):
         for j in range(m):
@@ -315,12 +321,33 @@ def _arv_of(S, m, noise, out_scale, Lw, Xw):
         B[i, i] += noise
     _cholesky(B, m, Lw)
     _cho_solve(Lw, m, S, m, Xw)
+
+
+@_jit
+def _arv_of(S, m, noise, out_scale, Lw, Xw):
+    """tr(S B^{-1} S)/m · out_scale with B = S + σ² I (Eq. 4), ≥ 0 (PathInformation._arv)."""
+    _noisy_solve(S, m, noise, Lw, Xw)
     total = 0.0
     for i in range(m):
         for j in range(m):
             total += S[i, j] * Xw[i, j]
     arv = total / m * out_scale
     return 0.0 if arv < 0.0 else arv  # max(arv, 0.0), NaN kept as the reference keeps it
+
+
+@_jit
+def _interest_arv(S, m, noise, out_scale, Lw, Xw, wtable, lo, spacing, n, X):
+    """:func:`_arv_of` with each point's own reduction (S B^{-1} S)_jj weighted by the interest
+    w(x_j), bilinear in `wtable` (PathInformation._arv with weights), ≥ 0."""
+    _noisy_solve(S, m, noise, Lw, Xw)
+    total = 0.0
+    for i in range(m):
+        r = 0.0
+        for j in range(m):
+            r += S[i, j] * Xw[j, i]
+        total += _bilinear(wtable, lo, spacing, n, X[i, 0], X[i, 1]) * r
+    arv = total / m * out_scale
+    return 0.0 if arv < 0.0 else arv
 
 
 # ---------------------------------------------------------------------------------------------
@@ -562,7 +589,7 @@ def _rollout(rng, node, rd, D, G, N, tree, lib, data, hot, work):
     poses, parent, cnode, m_of, Hbuf, Xbuf = tree
     local, counts, ends, lo, hi, reach, def_box, box = lib
     LD, Pd, axes, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale = data
-    table, tlo, tspacing, tn = hot
+    table, tlo, tspacing, tn, wtable, weighted = hot
     valid, acts, place_scratch, X2, chain, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose = work
     q = LD.shape[0]
     outside = False
@@ -589,8 +616,9 @@ def _rollout(rng, node, rd, D, G, N, tree, lib, data, hot, work):
                     outside = True
         nc = _chain(state_cond, parent, cnode, chain)
         npath = _project(chain, nc, m_of, Hbuf, Xbuf, LD, Pd, axes, X2, m, inv2l2, sf2, Pp, Kp, VD, VA)
-        if j > 0 and j + 1 == rd and condition_on_path:  # after b, by one Schur complement
-            _posterior_block(blocks, a, m, VD, q, VA, npath, S)
+        after_b = j > 0 and j + 1 == rd and condition_on_path  # the last step: after b, by one Schur complement
+        _posterior_block(blocks, a, m, VD, q, VA, npath, S)
+        if after_b:
             for ii in range(mb):
                 for cc in range(m):
                     C[ii, cc] = pairs[b, ii, a, cc]
@@ -604,11 +632,11 @@ def _rollout(rng, node, rd, D, G, N, tree, lib, data, hot, work):
                     for rr in range(mb):
                         s += C[rr, ii] * Xw[rr, cc]
                     S[ii, cc] -= s
-            arv = _arv_of(S, m, noise, out_scale, Lw, Xw)
+        if weighted:
+            arv = _interest_arv(S, m, noise, out_scale, Lw, Xw, wtable, tlo, tspacing, tn, X2)
         else:
-            _posterior_block(blocks, a, m, VD, q, VA, npath, S)
             arv = _arv_of(S, m, noise, out_scale, Lw, Xw)
-            # keep this primitive's factors for the next step's Schur complement
+        if not after_b:  # keep this primitive's factors for the next step's Schur complement
             for rr in range(q):
                 for cc in range(m):
                     VDb[rr, cc] = VD[rr, cc]
@@ -651,7 +679,7 @@ def search_core(
     rng, pose0, iterations, rollout_depth, selection, final, exploration, horizon, tol, floor,
     local, counts, ends, reach, lo, hi, box,
     LD, Pd, axes, blocks, pairs, noise, out_scale, inv2l2, sf2, condition_on_path,
-    table, tlo, tspacing, tn, D,
+    table, tlo, tspacing, tn, wtable, weighted, D,
 ):
     """One decision; returns (action, front_size, nodes, max_depth, child means (K, D), visits
     (K,), edge rewards (K, D), outside) where outside flags a point beyond the anchors' box
@@ -718,7 +746,7 @@ def search_core(
     def_box = box[2] > 0.0
     lib = (local, counts, ends, lo, hi, reach, def_box, box)  # what the rollout takes, in four tuples
     data = (LD, Pd, axes, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale)
-    hot = (table, tlo, tspacing, tn)
+    hot = (table, tlo, tspacing, tn, wtable, weighted)
 
     # root
     for i in range(3):
@@ -779,7 +807,10 @@ def search_core(
             nc = _chain(node, parent, cnode, chain)
             npath = _project(chain, nc, m_of, Hbuf, Xbuf, LD, Pd, axes, X, m, inv2l2, sf2, Pp, Kp, VD, VA)
             _posterior_block(blocks, a, m, VD, q, VA, npath, S)
-            arv = _arv_of(S, m, noise, out_scale, Lw, Xw)
+            if weighted:
+                arv = _interest_arv(S, m, noise, out_scale, Lw, Xw, wtable, tlo, tspacing, tn, X)
+            else:
+                arv = _arv_of(S, m, noise, out_scale, Lw, Xw)
             child = n_nodes
             n_nodes += 1
             parent[child] = node
@@ -1099,6 +1130,12 @@ def search(problem, pose, params, rng):
         table, tlo, tsp, tn = h.table, float(h.lo), float(h.spacing), int(h.n)
     else:
         table, tlo, tsp, tn = np.zeros((1, 4)), 0.0, 1.0, 2
+    wtable, weighted = np.zeros((1, 4)), info.weights is not None
+    if weighted:  # the interest, tabulated on the hotspot field's grid
+        w = info.weights
+        if problem._hotspot is None or (w.lo, w.spacing, w.n) != (tlo, tsp, tn):
+            raise ValueError("the interest weights need the hotspot field's grid")
+        wtable = w.table
     box = np.array(info.box if info.box is not None else (0.0, 0.0, 0.0), dtype=float)
     horizon = params.horizon_edges() if params.backup is Backup.horizon else -1  # -1: the sum backup
     final = {FinalRule.pareto_front: FINAL_FRONT, FinalRule.most_visited: FINAL_MOST_VISITED,
@@ -1112,7 +1149,7 @@ def search(problem, pose, params, rng):
             float(lib.reach), float(problem.lo), float(problem.hi), box,
             np.ascontiguousarray(root.LD), np.ascontiguousarray(root.P), info.axes, info.blocks, info.pairs, float(info.noise_var),
             float(info.out_scale), 0.5 / (info.lengthscale * info.lengthscale), float(info.signal_var),
-            bool(problem.condition_on_path), table, tlo, tsp, tn, D,
+            bool(problem.condition_on_path), table, tlo, tsp, tn, wtable, bool(weighted), D,
         )
     action, front_size, nodes, max_depth, means, visits, rewards, outside = out
     if outside:

@@ -8,7 +8,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from stmcts.planners.lookahead import Prediction, check_lookahead, predicted_field
+from stmcts.planners.lookahead import Prediction, check_lookahead, lookahead_span, predicted_field
 from stmcts.planners.pareto import ParetoMCTS
 from stmcts.planners.protocol import View
 
@@ -34,6 +34,15 @@ class MPTS(ParetoMCTS):
     def velocity(self, t: int) -> np.ndarray:
         """(ny, nx, 2) current the prediction uses at step t: the forecast."""
         return self.ctx.forecast.on_grid(t)
+
+    def point_velocity(self):
+        """What carries a sighting on: the forecast, v̂(t, xy)."""
+        return self.ctx.forecast
+
+    def field_time(self, view: View) -> float:
+        """The time the hotspot field describes: the look-ahead's target."""
+        start, steps = lookahead_span(self.lookahead, view.t, view.s, view.data_time)
+        return start + steps
 
     def hotspot_field(self, view: View) -> np.ndarray | None:
         return predicted_field(view.gp, self.velocity, self.ctx.grid, self.lookahead, self.predictor, view.t, view.s,

@@ -32,6 +32,10 @@ class Oracle(MPTS):
         grid = self.ctx.grid
         return self.ctx.true_current(t, self._grid_points).reshape(*grid.shape, 2)
 
+    def point_velocity(self):
+        """What carries a sighting on: the true current."""
+        return self.ctx.true_current
+
     def hotspot_field(self, view: View) -> np.ndarray | None:
         return predicted_field(view.gp, self.velocity, self.ctx.grid, self.lookahead, self.predictor, view.t, view.s,
                                view.data_time, None)

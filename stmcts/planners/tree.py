@@ -15,6 +15,7 @@ from stmcts.planners.problem import PathProblem
 from stmcts.planners.protocol import Decision, PlannerContext, View
 from stmcts.planners.search import Backup, FinalRule, SearchParams, Selection, search
 from stmcts.rewards import AnchorProducts, OutsideAnchors, PathInformation
+from stmcts.world.grid import Bilinear
 
 MAX_HORIZON = 1000  # edges
 MAX_ITERATIONS = 1_000_000  # per decision: about 4 minutes of the Python search, which budgets this big use
@@ -118,12 +119,21 @@ class TreePlanner:
         """The field (ny, nx) whose mean over a path is the hotspot reward; None: ARV only."""
         return None
 
+    def objectives(self, view: View, field: np.ndarray) -> tuple[np.ndarray, Bilinear | None]:
+        """The field whose mean over a path is the hotspot reward, and the ARV's interest weights
+        (None: the paper's ARV), from the hotspot field (:mod:`stmcts.planners.reach`)."""
+        return field, None
+
     def problem(self, view: View, compress: bool = True) -> PathProblem:
         above = self.arv_compress_above if compress else None
         if getattr(self, "_products", None) is None:  # the ARV compression's, from decision to decision
             self._products = AnchorProducts()
-        info = PathInformation(view.gp, self.ctx.library, centre=view.pose, compress_above=above, products=self._products)
         field = self.hotspot_field(view)
+        weights = None
+        if field is not None:
+            field, weights = self.objectives(view, field)
+        info = PathInformation(view.gp, self.ctx.library, centre=view.pose, compress_above=above, products=self._products,
+                               weights=weights)
         return PathProblem(self.ctx.library, self.ctx.bounds, info, field, self.ctx.grid, self.arv_condition_on_path)
 
     def _search(self, problem: PathProblem, pose: np.ndarray, rng: np.random.Generator):

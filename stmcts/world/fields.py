@@ -140,6 +140,40 @@ class GaussianHotspots:
     def centres(self, state: FieldState) -> np.ndarray:
         return state.centres
 
+    def densities(self, state: FieldState, xy: np.ndarray) -> np.ndarray:
+        """(K,) each hotspot's own density at the point xy (2,): the sum of these is
+        :meth:`density` (what :func:`in_range` reads to tell one hotspot from another)."""
+        covs = self.covariances(state)
+        return np.array([self._amps[k] * gaussian_density(xy, state.centres[k], covs[k]) for k in range(self.count)])
+
+    def sensing_range(self, state: FieldState, threshold: float) -> np.ndarray:
+        """(K,) distance [m] at which each hotspot's density falls to `threshold`, along its
+        widest axis (the radius of the isotropic hotspot: 22.2 m for the paper's at 3e-5);
+        0 where even its peak is below."""
+        covs = self.covariances(state)
+        out = np.zeros(self.count)
+        for k in range(self.count):
+            peak = self._amps[k] / (2.0 * math.pi * math.sqrt(np.linalg.det(covs[k])))
+            if threshold <= 0:
+                out[k] = np.inf
+            elif peak > threshold:
+                out[k] = math.sqrt(2.0 * np.linalg.eigvalsh(covs[k]).max() * math.log(peak / threshold))
+        return out
+
+
+#: A hotspot is in sensing range where its own density exceeds this many sensor-noise stds: one
+#: sample there tells it from nothing at 3σ (22.2 m from the paper's hotspot, with σ = 1e-5).
+SENSING_SNR = 3.0
+
+
+def in_range(field: Any, state: Any, xy: np.ndarray, noise_std: float) -> bool:
+    """Whether some hotspot's own density at xy (2,) exceeds SENSING_SNR sensor-noise stds
+    (a field without per-hotspot densities, ``densities``, is read as a whole). With a
+    noiseless sensor, any density above zero is in range."""
+    xy = np.asarray(xy[:2], dtype=float)
+    each = field.densities(state, xy) if callable(getattr(field, "densities", None)) else field.density(state, xy[None])
+    return bool(np.max(each) > SENSING_SNR * noise_std)
+
 
 def nearest(centres: np.ndarray, xy: np.ndarray) -> tuple[int, float]:
     """Index of the centre (K, 2) nearest to the point xy (2,), and its distance [m]."""

@@ -56,8 +56,8 @@ def test_transport_equals_a_brute_force_transport_of_each_sample(error, rho):
     post = model.at(now)
     X, y, noise = [], [], []
     for Xi, yi, ti in data:
-        if now - ti >= 4:
-            continue  # older than the memory
+        if now - ti > 4:
+            continue  # older than the memory: 4 steps at a step's first decision
         for x0 in Xi:
             x = x0.copy()
             for k in range(ti, now):  # Euler steps with the forecast at the sample's own position
@@ -77,6 +77,23 @@ def test_transport_equals_a_brute_force_transport_of_each_sample(error, rho):
     m, c = post.predict(Xs, full_cov=True)
     np.testing.assert_allclose(m, mu, rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(c, cov, rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize("model", [TransportModel(memory=1), SpaceTimeModel(time_lengthscale=0.2)])
+def test_a_long_memory_model_holds_at_least_the_windows_samples_at_a_steps_first_decision(model):
+    """The shortest memory still holds what the window model holds at a step's first decision:
+    the last step's 5 actions (memory counts whole steps)."""
+    fc = ForecastCurrent(VortexCurrent(), Grid(), spawn_streams(0)[0], noise_std=0.0)
+    window = WindowModel(window=5)
+    for m in (model, window):
+        m.reset(context(fc))
+    rng = np.random.default_rng(0)
+    for t in range(3):
+        for _ in range(5):
+            X = rng.uniform(-40, 40, (6, 2))
+            for m in (model, window):
+                m.observe(X, np.ones(6), t)
+        assert model.at(t + 1).n == window.at(t + 1).n == 30  # step t's, at step t + 1's first decision
 
 
 def test_position_variance_is_the_ar1_sum():

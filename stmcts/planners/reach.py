@@ -1,0 +1,113 @@
+"""Objectives that find the hotspot, keep it and find it again (beyond the paper).
+
+The paper's two objectives see only what the tree reaches: its hotspot reward is the mean of
+the (predicted) estimate over each path, and a decision's paths reach about 12.5 m (3 edges
+of the tree and 2 of the rollout). Where the estimate is flat over that reach the reward pulls
+nowhere, and only ARV steers, which rewards leaving whatever the model knows. A model that
+forgets (the paper's window) keeps the hotspot's surroundings uncertain, so ARV keeps them
+worth sampling; a model that remembers (transport) knows them, and every planner leaves.
+
+Two planner options, each the paper's objective one override away:
+
+* ``reach=beacon``: when the peak of the hotspot field lies farther than ``reach_radius`` from
+  the robot, the hotspot reward of a path is how close it comes to that peak (the field is
+  replaced by −|x − peak|, whose mean over a path the search maximises as it would the
+  estimate's). The planner also remembers its last sighting: where the field last showed a
+  peak, and when it described. When the field shows none, the sighting carried on to the
+  present by the planner's current (the forecast for MPTS; Pareto MCTS has no forecast, and
+  goes back to where it saw the hotspot) is the peak. A sighting is forgotten once the robot
+  comes within half the radius of where it puts the hotspot and the estimate shows none.
+* ``information=interest``: ARV with each sample point's variance reduction weighted by the
+  interest w(x) = f(x) / max f in [0, 1] of the same hotspot field (the "high-interest area"
+  of STAMP, IROS 2023): information about where the hotspot is, not about the empty water a
+  model that remembers has not yet seen. Plain ARV where the field shows no peak.
+
+A field "shows a peak" where its maximum exceeds :data:`stmcts.world.fields.SENSING_SNR`
+sensor-noise stds, the level at which a hotspot is in sensing range: an estimate of noise alone
+stays below it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Callable
+
+import numpy as np
+
+from stmcts.world.fields import SENSING_SNR
+from stmcts.world.grid import Bilinear, Grid
+
+
+class Reach(StrEnum):
+    none = "none"  # the paper: the hotspot reward is the field's mean over the path
+    beacon = "beacon"  # beyond reach_radius of the field's peak (or the last sighting): approach it
+
+
+class Information(StrEnum):
+    arv = "arv"  # the paper's ARV (Eq. 4)
+    interest = "interest"  # ARV weighted point by point by the hotspot field's interest
+
+
+def detection_level(sensor_noise_std: float) -> float:
+    """The field value [units of f] above which a field shows a peak."""
+    return SENSING_SNR * sensor_noise_std
+
+
+def interest_weights(field: np.ndarray, grid: Grid, level: float) -> Bilinear | None:
+    """w = clip(field / max field, 0, 1) on the grid (ny, nx), tabulated for the search; None
+    where the field shows no peak (max ≤ level): plain ARV there."""
+    top = float(np.max(field))
+    if not top > level:
+        return None
+    return Bilinear(np.clip(field / top, 0.0, 1.0), grid)
+
+
+@dataclass
+class Sighting:
+    """Where a field last showed the hotspot: its peak xy (2,) [m] and the time it describes [steps]."""
+
+    xy: np.ndarray
+    time: float
+
+
+def carry(xy: np.ndarray, t0: float, t1: float, velocity: Callable[[int, np.ndarray], np.ndarray] | None) -> np.ndarray:
+    """The point xy (2,) carried from time t0 to t1 [steps] by velocity(k, (1, 2)) -> (1, 2)
+    [m/step], one step at a time (the last by its fraction), as the transport model carries its
+    samples ahead; unmoved without a velocity."""
+    p = np.asarray(xy, dtype=float).copy()
+    k, left = float(t0), float(t1) - float(t0)
+    while velocity is not None and left > 1e-9:
+        frac = min(1.0, left)
+        p += frac * velocity(int(np.floor(k + 1e-9)), p[None])[0]
+        k, left = k + frac, left - frac
+    return p
+
+
+class Beacon:
+    """The state of ``reach=beacon`` over a mission: the last sighting."""
+
+    def __init__(self, radius: float, level: float, grid: Grid):
+        self.radius, self.level = radius, level
+        self.points = grid.points()  # (ny * nx, 2)
+        self.sighting: Sighting | None = None
+
+    def field(self, field: np.ndarray, pose: np.ndarray, time: float,
+              velocity: Callable[[int, np.ndarray], np.ndarray] | None) -> np.ndarray:
+        """The hotspot field the search rewards, for a field (ny, nx) that describes `time`,
+        seen from `pose`: the field itself near its peak, else −|x − peak| (module docstring)."""
+        i = int(np.argmax(field))
+        if field.flat[i] > self.level:
+            peak = self.points[i]
+            self.sighting = Sighting(peak.copy(), float(time))
+        elif self.sighting is not None:
+            peak = carry(self.sighting.xy, self.sighting.time, time, velocity)
+            if np.hypot(*(pose[:2] - peak)) <= self.radius / 2.0:  # here, and nothing to see: forget it
+                self.sighting = None
+                return field
+        else:
+            return field
+        if np.hypot(*(pose[:2] - peak)) <= self.radius:
+            return field
+        P = self.points
+        return -np.hypot(P[:, 0] - peak[0], P[:, 1] - peak[1]).reshape(field.shape)
