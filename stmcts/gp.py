@@ -468,6 +468,10 @@ class GaussianProcess:
         """L^{-1} as the ARV's compression takes it."""
         return InverseFactor(self.inverse_factor())
 
+    def data_max(self) -> float:
+        """The largest value among the data [units of y]; −inf without data."""
+        return float(np.max(self._y_obs)) if self._y_obs.size else -np.inf
+
     def _set_targets(self, y: np.ndarray) -> None:
         self._y_obs = y
         self.y_mean_, self.y_scale_ = self._normalise(y)
@@ -650,8 +654,10 @@ class Posterior:
     """
 
     def __init__(self, X: np.ndarray, beta: np.ndarray, F: np.ndarray | CholeskyFactor | InverseFactor, lengthscale: float,
-                 signal_var: float, noise_var: float, y_scale: float, lml: float, data_noise: np.ndarray | None = None):
+                 signal_var: float, noise_var: float, y_scale: float, lml: float, data_noise: np.ndarray | None = None,
+                 y: np.ndarray | None = None):
         self.X_ = np.asarray(X, dtype=float).reshape(-1, 2)
+        self.y_obs_ = None if y is None else np.asarray(y, dtype=float)  # (n,) the data's values, units of y
         self.beta_ = np.asarray(beta, dtype=float)
         self._factor = InverseFactor(F) if isinstance(F, np.ndarray) else F
         self.lengthscale, self.signal_var, self.noise_var = float(lengthscale), float(signal_var), float(noise_var)
@@ -675,6 +681,10 @@ class Posterior:
 
     def log_marginal_likelihood(self) -> float:
         return self._lml
+
+    def data_max(self) -> float:
+        """The largest value among the data [units of y]; −inf without data (or without their values)."""
+        return float(np.max(self.y_obs_)) if self.y_obs_ is not None and self.y_obs_.size else -np.inf
 
     def predict_mean(self, Xs: np.ndarray) -> np.ndarray:
         Xs = np.asarray(Xs, dtype=float).reshape(-1, 2)

@@ -103,7 +103,7 @@ class SpaceTimeModel:
             scale, alpha, lml = s.solve()
             w = self.weights(t)
             self._post = Posterior(s.X, alpha * w, CholeskyFactor(s.L, w), self.lengthscale, self.signal_var,
-                                   self.noise_var, scale, lml)
+                                   self.noise_var, scale, lml, y=s.y)
         return self._post
 
     def data_time(self, t: int) -> float | None:

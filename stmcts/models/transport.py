@@ -115,7 +115,7 @@ class TransportModel:
             scale, alpha, lml = s.solve()
             noise = self.noise_var + self._extra_noise(self._now - s.t)
             self._post = Posterior(s.X, alpha, CholeskyFactor(s.L), self.lengthscale, self.signal_var, self.noise_var,
-                                   scale, lml, noise)
+                                   scale, lml, noise, y=s.y)
         return self._post
 
     def data_time(self, t: int) -> float | None:
@@ -133,4 +133,4 @@ class TransportModel:
             X = X + (v if frac == 1.0 else frac * v)
             k, left = k + 1, left - frac
         return Posterior(X, post.beta_, post.factor(), post.lengthscale, post.signal_var, post.noise_var,
-                         post.y_scale_, post.log_marginal_likelihood(), post.data_noise_)
+                         post.y_scale_, post.log_marginal_likelihood(), post.data_noise_, y=post.y_obs_)

@@ -11,7 +11,7 @@ from typing import Callable
 
 from stmcts.components import check, finite, nonnegative
 from stmcts.planners.protocol import PlannerContext, View
-from stmcts.planners.reach import Beacon, Information, Reach, detection_level, interest_weights
+from stmcts.planners.reach import Beacon, Information, Reach, detection_level, interest_weights, shows_hotspot
 from stmcts.planners.tree import TreePlanner
 from stmcts.world.grid import Bilinear
 
@@ -45,7 +45,8 @@ class ParetoMCTS(TreePlanner):
 
     def reset(self, ctx: PlannerContext) -> None:
         super().reset(ctx)
-        self._beacon = Beacon(self.reach_radius, detection_level(ctx.sensor_noise_std), ctx.grid)
+        self._beacon = Beacon(self.reach_radius, ctx.grid)
+        self._level = detection_level(ctx.sensor_noise_std)
 
     def field_time(self, view: View) -> float:
         """The time step the hotspot field describes: the present, for the current estimate."""
@@ -56,11 +57,12 @@ class ParetoMCTS(TreePlanner):
         return None
 
     def objectives(self, view: View, field: np.ndarray) -> tuple[np.ndarray, Bilinear | None]:
-        weights = None
-        if self.information is Information.interest:
-            weights = interest_weights(field, self.ctx.grid, self._beacon.level)
+        if self.reach is Reach.none and self.information is Information.arv:
+            return field, None  # the paper's
+        shown = shows_hotspot(view.gp, field, self._level)
+        weights = interest_weights(field, self.ctx.grid, self._level) if shown and self.information is Information.interest else None
         if self.reach is Reach.beacon:
-            field = self._beacon.field(field, view.pose, self.field_time(view), self.point_velocity())
+            field = self._beacon.field(field, shown, view.pose, self.field_time(view), self.point_velocity())
         return field, weights
 
     def span_floor(self) -> tuple[float, ...]:

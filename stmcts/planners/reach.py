@@ -15,16 +15,19 @@ Two planner options, each the paper's objective one override away:
   estimate's). The planner also remembers its last sighting: where the field last showed a
   peak, and when it described. When the field shows none, the sighting carried on to the
   present by the planner's current (the forecast for MPTS; Pareto MCTS has no forecast, and
-  goes back to where it saw the hotspot) is the peak. A sighting is forgotten once the robot
-  comes within half the radius of where it puts the hotspot and the estimate shows none.
+  goes back to where it saw the hotspot) is the peak, at any distance. A sighting is forgotten
+  once the robot comes within FORGET_WITHIN of where it puts the hotspot and the model shows none.
 * ``information=interest``: ARV with each sample point's variance reduction weighted by the
-  interest w(x) = f(x) / max f in [0, 1] of the same hotspot field (the "high-interest area"
-  of STAMP, IROS 2023): information about where the hotspot is, not about the empty water a
-  model that remembers has not yet seen. Plain ARV where the field shows no peak.
+  interest w(x) in [0, 1] of the same hotspot field, 1 at its peak and 0 where it is below the
+  detection level (:func:`interest_weights`; the "high-interest area" of STAMP, IROS 2023):
+  information about where the hotspot is, not about the empty water a model that remembers has
+  not yet seen. Plain ARV while the model shows no hotspot (:func:`shows_hotspot`).
 
-A field "shows a peak" where its maximum exceeds :data:`stmcts.world.fields.SENSING_SNR`
-sensor-noise stds, the level at which a hotspot is in sensing range: an estimate of noise alone
-stays below it.
+The model "shows the hotspot" when one of the samples it holds exceeds DETECTION_SNR sensor-noise
+stds and so does its (predicted) estimate's peak. Not the estimate alone: the GP nearly
+interpolates its samples (σ_n² = 0.01 of the signal's variance), and an estimate of noise alone
+overshoots its data, up to 7 noise stds seen beside samples of at most 2.7; a kidnapped robot then
+chased its own noise.
 """
 
 from __future__ import annotations
@@ -35,8 +38,15 @@ from typing import Callable
 
 import numpy as np
 
-from stmcts.world.fields import SENSING_SNR
 from stmcts.world.grid import Bilinear, Grid
+
+#: A mission's 60 steps sample about 2,000 independent noise values; P(one of them > 5σ) ≈ 6e-4,
+#: where 3σ (stmcts.world.fields.SENSING_SNR) would be crossed in nearly every mission. A real
+#: hotspot reaches 5σ 20.9 m from its centre (22.2 m for 3σ).
+DETECTION_SNR = 5.0
+#: [m] A sighting is forgotten once the robot is this close to where it puts the hotspot and the
+#: model shows none: two primitives, well inside the 20.9 m at which a hotspot would show.
+FORGET_WITHIN = 5.0
 
 
 class Reach(StrEnum):
@@ -51,16 +61,23 @@ class Information(StrEnum):
 
 def detection_level(sensor_noise_std: float) -> float:
     """The field value [units of f] above which a field shows a peak."""
-    return SENSING_SNR * sensor_noise_std
+    return DETECTION_SNR * sensor_noise_std
 
 
-def interest_weights(field: np.ndarray, grid: Grid, level: float) -> Bilinear | None:
-    """w = clip(field / max field, 0, 1) on the grid (ny, nx), tabulated for the search; None
-    where the field shows no peak (max ≤ level): plain ARV there."""
+def shows_hotspot(gp, field: np.ndarray, level: float) -> bool:
+    """Whether the model's data and its (predicted) field (ny, nx) both exceed `level` (module
+    docstring); a model whose posterior does not give its data's values (``data_max``) is judged
+    by the field alone."""
+    data_max = getattr(gp, "data_max", None)
+    return bool(np.max(field) > level and (data_max is None or data_max() > level))
+
+
+def interest_weights(field: np.ndarray, grid: Grid, level: float) -> Bilinear:
+    """w = clip((field − level) / (max field − level), 0, 1) on the grid (ny, nx), tabulated for
+    the search: 1 at the peak, 0 wherever the field is below the detection level, so that water
+    the model believes empty is worth nothing, and a path that stays in it gets no ARV at all."""
     top = float(np.max(field))
-    if not top > level:
-        return None
-    return Bilinear(np.clip(field / top, 0.0, 1.0), grid)
+    return Bilinear(np.clip((field - level) / (top - level), 0.0, 1.0), grid)
 
 
 @dataclass
@@ -87,27 +104,27 @@ def carry(xy: np.ndarray, t0: float, t1: float, velocity: Callable[[int, np.ndar
 class Beacon:
     """The state of ``reach=beacon`` over a mission: the last sighting."""
 
-    def __init__(self, radius: float, level: float, grid: Grid):
-        self.radius, self.level = radius, level
+    def __init__(self, radius: float, grid: Grid):
+        self.radius = radius
         self.points = grid.points()  # (ny * nx, 2)
         self.sighting: Sighting | None = None
 
-    def field(self, field: np.ndarray, pose: np.ndarray, time: float,
+    def field(self, field: np.ndarray, shown: bool, pose: np.ndarray, time: float,
               velocity: Callable[[int, np.ndarray], np.ndarray] | None) -> np.ndarray:
-        """The hotspot field the search rewards, for a field (ny, nx) that describes `time`,
-        seen from `pose`: the field itself near its peak, else −|x − peak| (module docstring)."""
-        i = int(np.argmax(field))
-        if field.flat[i] > self.level:
-            peak = self.points[i]
+        """The hotspot field the search rewards, for a field (ny, nx) that describes `time` and
+        shows the hotspot or not (:func:`shows_hotspot`), seen from `pose`: the field itself near
+        its peak, else −|x − peak| (module docstring)."""
+        if shown:
+            peak = self.points[int(np.argmax(field))]
             self.sighting = Sighting(peak.copy(), float(time))
-        elif self.sighting is not None:
+            if np.hypot(*(pose[:2] - peak)) <= self.radius:  # within reach: the field steers
+                return field
+        elif self.sighting is not None:  # nothing to see here: head for the sighting, carried on
             peak = carry(self.sighting.xy, self.sighting.time, time, velocity)
-            if np.hypot(*(pose[:2] - peak)) <= self.radius / 2.0:  # here, and nothing to see: forget it
+            if np.hypot(*(pose[:2] - peak)) <= FORGET_WITHIN:  # there, and nothing to see: forget it
                 self.sighting = None
                 return field
         else:
-            return field
-        if np.hypot(*(pose[:2] - peak)) <= self.radius:
             return field
         P = self.points
         return -np.hypot(P[:, 0] - peak[0], P[:, 1] - peak[1]).reshape(field.shape)

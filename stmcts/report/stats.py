@@ -8,6 +8,14 @@ from stmcts.report.load import Run, baselines, group_labels
 from stmcts.report.style import label, planners
 
 SCORES = ("mean_rmse", "final_rmse", "mean_distance", "auc_rmse")
+#: Described (mean and CI across seeds), not tested: from the metrics' ``lost`` column, for runs
+#: that have it (stmcts.world.fields.in_range). lost_fraction: the share of steps lost from the
+#: first contact on; lost_for_good: contact made, and lost at each of the last LOST_FOR_GOOD
+#: steps; never_found: never in range; reacquired: after robot.relocate_at, back in range within
+#: REACQUIRE_WITHIN steps; reacquire_steps: how many it took (NaN: never).
+TRACK_SCORES = ("lost_fraction", "lost_for_good", "never_found", "first_contact", "reacquired", "reacquire_steps")
+LOST_FOR_GOOD = 10  # steps
+REACQUIRE_WITHIN = 12  # steps: closing 60 m on a hotspot that moves 5 m a step takes at least 8
 REFERENCE = "mpts"  # the planner every other is tested against
 
 
@@ -40,15 +48,41 @@ def holm(pvalues: list[float]) -> list[float]:
     return adj.tolist()
 
 
+def track_scores(lost: np.ndarray, relocated: np.ndarray | None = None) -> dict[str, float]:
+    """The lost-track scores (TRACK_SCORES) of one mission from its per-step ``lost`` (T,) and
+    ``relocated`` (T,) flags."""
+    lost = np.asarray(lost, dtype=bool)
+    contact = np.flatnonzero(~lost)
+    first = int(contact[0]) if contact.size else -1
+    out = dict(
+        lost_fraction=float(lost[first:].mean()) if first >= 0 else np.nan,
+        lost_for_good=float(first >= 0 and lost.size > LOST_FOR_GOOD and bool(lost[-LOST_FOR_GOOD:].all())),
+        never_found=float(first < 0),
+        first_contact=float(first) if first >= 0 else np.nan,
+        reacquired=np.nan, reacquire_steps=np.nan,
+    )
+    if relocated is not None and np.any(relocated):
+        r0 = int(np.flatnonzero(relocated)[0])
+        back = np.flatnonzero(~lost[r0:])
+        out["reacquire_steps"] = float(back[0]) if back.size else np.nan
+        out["reacquired"] = float(back.size > 0 and back[0] <= REACQUIRE_WITHIN)
+    return out
+
+
 def per_run_scores(run: Run) -> dict[str, float]:
     m = run.metrics.sort_values("step")
     r = m["rmse"].to_numpy(dtype=float)
-    return dict(
+    scores = dict(
         mean_rmse=float(r.mean()),
         final_rmse=float(r[-1]),
         mean_distance=float(m["distance"].to_numpy(dtype=float).mean()),
         auc_rmse=float(np.trapezoid(r, m["step"].to_numpy())) if r.size > 1 else float(r[0]),
     )
+    if "lost" in m:
+        scores.update(track_scores(m["lost"].to_numpy(), m["relocated"].to_numpy() if "relocated" in m else None))
+    else:  # a run written before the lost-track measure
+        scores.update({k: np.nan for k in TRACK_SCORES})
+    return scores
 
 
 def _sort_key(group: tuple[tuple[str, str], ...]) -> tuple:
@@ -114,6 +148,11 @@ def summary_table(runs: list[Run]):
                 row[f"{s}_ci_lo"], row[f"{s}_ci_hi"] = float(lo), float(hi)
                 if planner != REFERENCE:
                     row[f"{s}_p_vs_mpts"] = adjusted.get((planner, s), np.nan)
+            for s in TRACK_SCORES:  # over the missions that have the score
+                x = p[s].to_numpy(dtype=float)
+                x = x[np.isfinite(x)]
+                row[s] = float(x.mean()) if x.size else np.nan
+                row[f"{s}_n"] = int(x.size)
             out.append(row)
     return pd.DataFrame(out)
 
@@ -125,9 +164,20 @@ def _fmt(x: float, ci: tuple[float, float]) -> str:
     return f"{x:.3g} ± {half:.2g}"
 
 
+def _share(r, s: str) -> str:
+    n = int(r.get(f"{s}_n", 0) or 0)
+    return "—" if n == 0 else f"{round(r[s] * n)}/{n}"
+
+
 def markdown(table) -> str:
     heads = ["group", "planner", "seeds", "mean RMSE", "final RMSE", "mean distance [m]", "AUC RMSE",
              "p (mean RMSE vs MPTS)", "p (distance vs MPTS)"]
+    track = "lost_fraction_n" in table and bool((table["lost_fraction_n"] + table["never_found_n"]).sum())
+    kidnapped = "reacquired_n" in table and bool(table["reacquired_n"].sum())
+    if track:
+        heads += ["lost fraction", "lost for good", "never found"]
+    if kidnapped:
+        heads += [f"re-acquired within {REACQUIRE_WITHIN} steps"]
     lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     for _, r in table.iterrows():
         cells = [r["group"], label(r["planner"], bool(r.get("baseline", False))), str(r["n_seeds"])]
@@ -136,7 +186,16 @@ def markdown(table) -> str:
         for s in ("mean_rmse", "mean_distance"):
             p = r.get(f"{s}_p_vs_mpts", np.nan)
             cells.append("—" if r["planner"] == REFERENCE or not np.isfinite(p) else f"{p:.2g}")
+        if track:
+            cells.append("—" if not r["lost_fraction_n"] else f"{r['lost_fraction']:.2f}")
+            cells += [_share(r, "lost_for_good"), _share(r, "never_found")]
+        if kidnapped:
+            cells.append(_share(r, "reacquired"))
         lines.append("| " + " | ".join(cells) + " |")
     note = ("Values are mean ± half-width of the 95% bootstrap CI across seeds; p: paired Wilcoxon signed-rank "
             "test against MPTS on shared seeds, Holm-corrected over the tests of a group (every planner × every score).")
+    if track:
+        note += (" Lost: no hotspot in sensing range at the end of a step (its density at the robot below 3 sensor-noise "
+                 f"stds); lost fraction: of the steps from the first contact on; lost for good: lost over the last "
+                 f"{LOST_FOR_GOOD} steps after a contact.")
     return "\n".join(lines) + "\n\n" + note + "\n"
