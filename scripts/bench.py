@@ -203,6 +203,27 @@ def bench_missions(quick: bool, tmp: Path) -> None:
             f"median of {pairs} pairs, each against a window mission run just before it")
 
 
+def bench_pairs(quick: bool, tmp: Path) -> None:
+    """Missions against a baseline mission run just before each (3 pairs, the median ratio):
+    the default MPTS against the paper's objectives, and a deep search on the long memory
+    against its depth-2 mission."""
+    steps = ["mission.steps=10"] if quick else []
+    pairs = 1 if quick else 3
+    papers = ["planner.reach=none", "planner.information=arv"]
+    for name, base_args, args in (
+        ("mpts default / the paper's objectives", ["planner=mpts", *papers], ["planner=mpts"]),
+        ("mpts transport rollout_depth=8 / rollout_depth=2", ["planner=mpts", "model=transport"],
+         ["planner=mpts", "model=transport", "planner.rollout_depth=8"]),
+    ):
+        ratios, walls = [], []
+        for _ in range(pairs):
+            base = mission_subprocess([*base_args, "seed=0", *steps], tmp)["wall"]
+            walls.append(mission_subprocess([*args, "seed=0", *steps], tmp)["wall"])
+            ratios.append(walls[-1] / base)
+        row("pairs", name, statistics.median(ratios), "x",
+            f"median of {pairs} pairs; {statistics.median(walls):.1f} s{' (10 steps)' if quick else ''}")
+
+
 def bench_compile(tmp: Path) -> None:
     """The compile in a fresh cache, and its load from the cache, in their own processes."""
     import shutil
@@ -346,18 +367,20 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer repeats and a 10-step mission (smoke test)")
     ap.add_argument("--out", type=Path, default=ROOT / "outputs" / "bench")
     ap.add_argument("--only", nargs="*", default=None,
-                    choices=("search", "mission", "compile", "gp", "scaling", "startup", "experiment"))
+                    choices=("search", "mission", "pairs", "compile", "gp", "scaling", "startup", "experiment"))
     ap.add_argument("--against", metavar="REV", help="also run commit REV's search and mission benchmarks, and report ratios")
     args = ap.parse_args()
     import tempfile
 
-    sections = args.only or ["search", "mission", "compile", "gp", "scaling", "startup", "experiment"]
+    sections = args.only or ["search", "mission", "pairs", "compile", "gp", "scaling", "startup", "experiment"]
     print(f"{'section':10s} {'benchmark':44s} {'value':>12s} {'unit':8s} note")
     with tempfile.TemporaryDirectory() as tmp:
         if "search" in sections:
             bench_search(args.quick)
         if "mission" in sections:
             bench_missions(args.quick, Path(tmp))
+        if "pairs" in sections:
+            bench_pairs(args.quick, Path(tmp))
         if "gp" in sections:
             bench_gp(args.quick)
         if "scaling" in sections:

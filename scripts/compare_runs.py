@@ -7,7 +7,8 @@ OLD and NEW are run or sweep folders (anything `stmcts plot` takes). For every (
 present in both it reports whether the two missions are identical (every action, and every
 metric bit for bit, timing aside) and, if not, the first decision where they part; then, per
 planner, the mean RMSE and mean distance of each side with a paired Wilcoxon signed-rank test
-of the per-seed differences.
+of the per-seed differences, and the lost-track scores of each side (runs that record ``lost``).
+``--markdown LABEL`` prints the per-planner summary as markdown table rows instead.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import pandas as pd
 from scipy.stats import wilcoxon
 
 from stmcts.report.load import load_runs
+from stmcts.report.stats import track_scores
 
 TIMING = ["plan_seconds"]
 
@@ -48,12 +50,17 @@ def compare(old: Path, new: Path) -> pd.DataFrame:
         mb = pd.read_parquet(B[key] / "metrics.parquet").drop(columns=TIMING, errors="ignore")
         ta, tb = (pd.read_parquet(f / "trajectory.parquet") for f in (A[key], B[key]))
         identical = ma.equals(mb) and ta.equals(tb)
-        rows.append(dict(
+        row = dict(
             planner=key[0], seed=key[1], identical=identical,
             first_divergence="—" if identical else _first_divergence(ta, tb),
             rmse_old=ma["rmse"].mean(), rmse_new=mb["rmse"].mean(),
             distance_old=ma["distance"].mean(), distance_new=mb["distance"].mean(),
-        ))
+        )
+        for side, m in (("old", ma), ("new", mb)):
+            if "lost" in m:
+                relocated = m["relocated"].to_numpy() if "relocated" in m else None
+                row.update({f"{k}_{side}": v for k, v in track_scores(m["lost"].to_numpy(), relocated).items()})
+        rows.append(row)
     if not rows:
         raise SystemExit(f"no (planner, seed) is in both {old} and {new}")
     return pd.DataFrame(rows)
@@ -68,17 +75,52 @@ def summary(per_run: pd.DataFrame) -> pd.DataFrame:
             row[f"{m}_old"], row[f"{m}_new"] = old.mean(), new.mean()
             d = new - old
             row[f"p_{m}"] = wilcoxon(new, old).pvalue if np.any(d != 0) else 1.0
+        for m in TRACK:
+            for side in ("old", "new"):
+                col = f"{m}_{side}"
+                if col in g:
+                    x = g[col].to_numpy(dtype=float)
+                    row[col] = float(np.nanmean(x)) if np.isfinite(x).any() else np.nan
         out.append(row)
     return pd.DataFrame(out)
+
+
+TRACK = ("lost_fraction", "lost_for_good", "never_found", "reacquired")
+
+
+def markdown_rows(table: pd.DataFrame, label: str) -> str:
+    """| label | planner | mean RMSE old → new (p) | mean distance old → new (p) | lost fraction | lost for
+    good | never found | re-acquired | rows, the shares as counts of the seeds."""
+    lines = []
+    for _, r in table.iterrows():
+        n = int(r["seeds"])
+
+        def pair(m, fmt):
+            return f"{fmt(r[m + '_old'])} → {fmt(r[m + '_new'])}"
+
+        def share(m):
+            if f"{m}_old" not in r or not np.isfinite(r[f"{m}_old"]):
+                return "—"
+            return f"{round(r[m + '_old'] * n)} → {round(r[m + '_new'] * n)}"
+
+        lost = pair("lost_fraction", lambda v: f"{v:.2f}") if "lost_fraction_old" in r else "—"
+        lines.append(f"| {label} | {r['planner']} | {pair('rmse', lambda v: f'{v:.3g}')} ({r['p_rmse']:.2g}) | "
+                     f"{pair('distance', lambda v: f'{v:.1f}')} ({r['p_distance']:.2g}) | {lost} | "
+                     f"{share('lost_for_good')} | {share('never_found')} | {share('reacquired')} |")
+    return "\n".join(lines)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("old", type=Path)
     ap.add_argument("new", type=Path)
+    ap.add_argument("--markdown", metavar="LABEL", help="print the summary as markdown table rows, labelled LABEL")
     args = ap.parse_args()
     per_run = compare(args.old, args.new)
     table = summary(per_run)
+    if args.markdown:
+        print(markdown_rows(table, args.markdown))
+        return
     print(per_run.to_string(index=False), "", table.to_string(index=False), sep="\n")
 
 

@@ -219,8 +219,8 @@ class Config:
         x, y = self.robot.start
         check(lo <= x <= hi and lo <= y <= hi, "robot.start", self.robot.start, f"a point inside env.bounds=[{lo}, {hi}]²")
         r = self.robot.relocate_distance
-        check(r < (hi - lo) * math.sqrt(2.0), "robot.relocate_distance", r,
-              f"a distance shorter than the field's diagonal ({(hi - lo) * math.sqrt(2.0):g} m)")
+        check(self.robot.relocate_at is None or r < (hi - lo) * math.sqrt(2.0), "robot.relocate_distance", r,
+              f"a distance shorter than the field's diagonal ({(hi - lo) * math.sqrt(2.0):g} m) with robot.relocate_at")
         # Snapshot steps past the end of a shorter mission are simply not reached.
         snaps = self.output.snapshot_steps
         check(snaps is None or all(s >= 0 for s in snaps), "output.snapshot_steps", snaps, "null or integers >= 0")

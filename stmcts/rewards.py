@@ -46,8 +46,18 @@ def arv(gp: GaussianProcess, X: np.ndarray, conditioned_on: np.ndarray | None = 
 ANCHOR_HALF_WIDTH = 20.0
 
 
+def anchor_half_width(rollout_depth: int, reach: float) -> float:
+    """The half width [m] of the anchors' square for a search whose rollouts take
+    `rollout_depth` primitives of `reach` [m] each: ANCHOR_HALF_WIDTH up to the paper's depth of
+    2, and one primitive's reach more for every rollout step beyond, so that a deeper search
+    stays on the compressed data instead of leaving the square (and searching again on all of
+    them: 35 times a depth-2 transport mission's time at depth 8)."""
+    return ANCHOR_HALF_WIDTH + max(0, int(rollout_depth) - 2) * float(reach)
+
+
 #: The data are compressed onto anchors only where that makes the search cheaper: more samples
-#: than `compress_above`, no more anchors r than the samples or than this (a short length scale
+#: than `compress_above`, no more anchors r than the samples or than this per square of
+#: ANCHOR_HALF_WIDTH (a wider one, for a deeper search, allows as many per area; a short length scale
 #: makes them many, and the compression costs O(r² p) a decision: 14,884 at l = 1 m), and a
 #: compressed factor of p rows with p r < n², the exact conditioning's cost per primitive (the
 #: space-time model's decisions at 175–196 samples: 13 ms compressed, 110 ms exact).
@@ -137,7 +147,8 @@ class PathInformation:
         self.axes = np.zeros((2, 0))
         k = anchors_per_axis(gp.lengthscale, half_width)
         r = k * k
-        if centre is not None and compress_above is not None and gp.n > compress_above and r <= max(gp.n, FEW_ANCHORS):
+        few = FEW_ANCHORS * max(1.0, half_width / ANCHOR_HALF_WIDTH) ** 2  # as many per square metre in a wider square
+        if centre is not None and compress_above is not None and gp.n > compress_above and r <= max(gp.n, few):
             centre = np.asarray(centre, dtype=float)[:2]
             Z, R = compress(gp, centre, half_width, products=products)
             if R.shape[0] * r < gp.n * gp.n:  # the search's cost per primitive, p r against n² exact

@@ -8,6 +8,10 @@ defaults:
 
 forecast:
   error_lengthscale: 30.0
+# The paper's objectives, as the study was measured (docs/forecast-error.md).
+planner:
+  reach: none
+  information: arv
 
 hydra:
   mode: MULTIRUN

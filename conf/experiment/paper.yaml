@@ -8,6 +8,10 @@ defaults:
 # The paper's literal reading of Eq. (9): forecast noise i.i.d. per grid cell and time step.
 forecast:
   error: cell
+# The paper's objectives (MPTS's defaults find a lost hotspot again: docs/robustness.md).
+planner:
+  reach: none
+  information: arv
 
 hydra:
   mode: MULTIRUN

@@ -12,8 +12,8 @@ tie_tolerance: 1.0e-06  # values closer than this are ties (0: exact)
 arv_compress_above: 64  # more samples: ARV data compressed onto 196 anchors (up to about 2e-6 sigma_f^2 from the exact within 17 m of the robot in the states measured); null: exact
 core: compiled  # compiled (Numba) | python (the reference search)
 scale_floor: 0.0  # floor on the hotspot objective's span, in sensor-noise std per edge (0: none)
-reach: none  # none (the paper) | beacon: approach the hotspot field's peak, or the last sighting, from beyond reach_radius
+reach: beacon  # beacon: approach the hotspot field's peak, or the last sighting, from beyond reach_radius | none (the paper's)
 reach_radius: 20.0  # [m]
-information: arv  # arv (the paper's, Eq. 4) | interest: ARV weighted by the hotspot field / its peak
+information: interest  # interest: ARV weighted by the hotspot field above the detection level | arv (the paper's, Eq. 4)
 lookahead: action_index  # action_index (the paper: tau = s) | data_age | an integer tau
 predictor: auto  # auto (the model's own prediction if it has one, else median_shift, the paper) | median_shift | advect | model

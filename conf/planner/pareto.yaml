@@ -14,4 +14,4 @@ core: compiled  # compiled (Numba) | python (the reference search)
 scale_floor: 0.0  # floor on the hotspot objective's span, in sensor-noise std per edge (0: none)
 reach: none  # none (the paper) | beacon: approach the hotspot field's peak, or the last sighting, from beyond reach_radius
 reach_radius: 20.0  # [m]
-information: arv  # arv (the paper's, Eq. 4) | interest: ARV weighted by the hotspot field / its peak
+information: arv  # arv (the paper's, Eq. 4) | interest: ARV weighted by the hotspot field above the detection level

@@ -11,3 +11,5 @@ horizon: null  # edges from the root with backup=horizon; null: 1 + rollout_dept
 tie_tolerance: 1.0e-06  # values closer than this are ties (0: exact)
 arv_compress_above: 64  # more samples: ARV data compressed onto 196 anchors (up to about 2e-6 sigma_f^2 from the exact within 17 m of the robot in the states measured); null: exact
 core: compiled  # compiled (Numba) | python (the reference search)
+reach: none  # none only: UCT has no hotspot objective (a key so that one override sets every planner's)
+information: arv  # arv only (likewise)

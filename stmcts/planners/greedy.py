@@ -13,7 +13,8 @@ import numpy as np
 
 from stmcts.components import check, finite
 from stmcts.pareto import pareto_front_small, snap_ties
-from stmcts.planners.lookahead import Prediction, check_lookahead, predicted_field
+from stmcts.planners.lookahead import Prediction, check_lookahead, lookahead_span, predicted_field
+from stmcts.planners.reach import Information, Objectives, Reach, check_reach_radius
 from stmcts.planners.problem import PathProblem
 from stmcts.planners.protocol import Decision, PlannerContext, View
 from stmcts.rewards import PathInformation
@@ -21,9 +22,14 @@ from stmcts.rewards import PathInformation
 
 @dataclass
 class Greedy:
+    """reach, reach_radius, information: MPTS's, and at its defaults (:mod:`stmcts.planners.reach`)."""
+
     lookahead: str = "action_index"
     predictor: Prediction = Prediction.auto
     tie_tolerance: float = 1e-6
+    reach: Reach = Reach.beacon
+    reach_radius: float = 20.0
+    information: Information = Information.interest
 
     name: ClassVar[str] = "greedy"
     baseline: ClassVar[bool] = True
@@ -33,15 +39,20 @@ class Greedy:
         check_lookahead(self.lookahead)
         t = self.tie_tolerance
         check(finite(t) and 0 <= t <= 0.01, "tie_tolerance", t, "a number in [0, 0.01]")
+        self.reach, self.information = Reach(self.reach), Information(self.information)
+        check_reach_radius(self.reach_radius)
 
     def reset(self, ctx: PlannerContext) -> None:
         self.ctx = ctx
+        self._objectives = Objectives(self.reach, self.reach_radius, self.information, ctx.grid, ctx.sensor_noise_std)
 
     def plan(self, view: View, rng: np.random.Generator) -> Decision:
         ctx = self.ctx
         field = predicted_field(view.gp, ctx.forecast.on_grid, ctx.grid, self.lookahead, self.predictor, view.t, view.s,
                                 view.data_time, view.ahead)
-        problem = PathProblem(ctx.library, ctx.bounds, PathInformation(view.gp, ctx.library), field, ctx.grid)
+        start, steps = lookahead_span(self.lookahead, view.t, view.s, view.data_time)
+        field, weights = self._objectives(view.gp, field, view.pose, start + steps, ctx.forecast)
+        problem = PathProblem(ctx.library, ctx.bounds, PathInformation(view.gp, ctx.library, weights=weights), field, ctx.grid)
         root = problem.root(view.pose)
         acts = np.flatnonzero(root.valid)
         if acts.size == 0:

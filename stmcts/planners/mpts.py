@@ -11,6 +11,7 @@ import numpy as np
 from stmcts.planners.lookahead import Prediction, check_lookahead, lookahead_span, predicted_field
 from stmcts.planners.pareto import ParetoMCTS
 from stmcts.planners.protocol import View
+from stmcts.planners.reach import Information, Reach
 
 
 @dataclass
@@ -23,6 +24,10 @@ class MPTS(ParetoMCTS):
 
     lookahead: str = "action_index"
     predictor: Prediction = Prediction.auto
+    # Not the paper's (none, arv): measured, they find the hotspot again and keep it, with every
+    # model (docs/robustness.md); +experiment=paper sets the paper's.
+    reach: Reach = Reach.beacon
+    information: Information = Information.interest
 
     name: ClassVar[str] = "mpts"
 

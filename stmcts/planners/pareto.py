@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Callable, ClassVar
 
 import numpy as np
 
-from typing import Callable
-
-from stmcts.components import check, finite, nonnegative
+from stmcts.components import nonnegative
 from stmcts.planners.protocol import PlannerContext, View
-from stmcts.planners.reach import Beacon, Information, Reach, detection_level, interest_weights, shows_hotspot
+from stmcts.planners.reach import Information, Objectives, Reach, check_reach_radius
 from stmcts.planners.tree import TreePlanner
 from stmcts.world.grid import Bilinear
 
@@ -40,13 +38,11 @@ class ParetoMCTS(TreePlanner):
         super().__post_init__()
         nonnegative("scale_floor", self.scale_floor)
         self.reach, self.information = Reach(self.reach), Information(self.information)
-        r = self.reach_radius
-        check(finite(r) and 0 < r <= 1e6, "reach_radius", r, "a distance in (0, 1e6] m")
+        check_reach_radius(self.reach_radius)
 
     def reset(self, ctx: PlannerContext) -> None:
         super().reset(ctx)
-        self._beacon = Beacon(self.reach_radius, ctx.grid)
-        self._level = detection_level(ctx.sensor_noise_std)
+        self._objectives = Objectives(self.reach, self.reach_radius, self.information, ctx.grid, ctx.sensor_noise_std)
 
     def field_time(self, view: View) -> float:
         """The time step the hotspot field describes: the present, for the current estimate."""
@@ -57,13 +53,7 @@ class ParetoMCTS(TreePlanner):
         return None
 
     def objectives(self, view: View, field: np.ndarray) -> tuple[np.ndarray, Bilinear | None]:
-        if self.reach is Reach.none and self.information is Information.arv:
-            return field, None  # the paper's
-        shown = shows_hotspot(view.gp, field, self._level)
-        weights = interest_weights(field, self.ctx.grid, self._level) if shown and self.information is Information.interest else None
-        if self.reach is Reach.beacon:
-            field = self._beacon.field(field, shown, view.pose, self.field_time(view), self.point_velocity())
-        return field, weights
+        return self._objectives(view.gp, field, view.pose, self.field_time(view), self.point_velocity())
 
     def span_floor(self) -> tuple[float, ...]:
         return (self.scale_floor * self.ctx.sensor_noise_std, 0.0)

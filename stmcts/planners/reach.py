@@ -38,6 +38,7 @@ from typing import Callable
 
 import numpy as np
 
+from stmcts.components import check, finite
 from stmcts.world.grid import Bilinear, Grid
 
 #: A mission's 60 steps sample about 2,000 independent noise values; P(one of them > 5σ) ≈ 6e-4,
@@ -57,6 +58,10 @@ class Reach(StrEnum):
 class Information(StrEnum):
     arv = "arv"  # the paper's ARV (Eq. 4)
     interest = "interest"  # ARV weighted point by point by the hotspot field's interest
+
+
+def check_reach_radius(radius: float) -> None:
+    check(finite(radius) and 0 < radius <= 1e6, "reach_radius", radius, "a distance in (0, 1e6] m")
 
 
 def detection_level(sensor_noise_std: float) -> float:
@@ -128,3 +133,31 @@ class Beacon:
             return field
         P = self.points
         return -np.hypot(P[:, 0] - peak[0], P[:, 1] - peak[1]).reshape(field.shape)
+
+
+class Objectives:
+    """What a planner with the hotspot objective rewards, given its options: the paper's
+    (reach=none, information=arv) or the ones of this module. One per planner and mission: the
+    beacon remembers its sighting from decision to decision."""
+
+    def __init__(self, reach: Reach, radius: float, information: Information, grid: Grid, sensor_noise_std: float):
+        self.reach, self.information, self.grid = Reach(reach), Information(information), grid
+        self.level = detection_level(sensor_noise_std)
+        self.beacon = Beacon(radius, grid)
+
+    @property
+    def papers(self) -> bool:
+        return self.reach is Reach.none and self.information is Information.arv
+
+    def __call__(self, gp, field: np.ndarray, pose: np.ndarray, time: float,
+                 velocity: Callable[[int, np.ndarray], np.ndarray] | None) -> tuple[np.ndarray, Bilinear | None]:
+        """(the field whose mean over a path is the hotspot reward, the ARV's interest weights or
+        None) for the model's posterior `gp` and its hotspot field (ny, nx), which describes
+        `time`, seen from `pose`; `velocity` carries a sighting on (None: it stays)."""
+        if self.papers:
+            return field, None
+        shown = shows_hotspot(gp, field, self.level)
+        weights = interest_weights(field, self.grid, self.level) if shown and self.information is Information.interest else None
+        if self.reach is Reach.beacon:
+            field = self.beacon.field(field, shown, pose, time, velocity)
+        return field, weights

@@ -14,7 +14,7 @@ from stmcts.components import check, finite, nonnegative
 from stmcts.planners.problem import PathProblem
 from stmcts.planners.protocol import Decision, PlannerContext, View
 from stmcts.planners.search import Backup, FinalRule, SearchParams, Selection, search
-from stmcts.rewards import AnchorProducts, OutsideAnchors, PathInformation
+from stmcts.rewards import AnchorProducts, OutsideAnchors, PathInformation, anchor_half_width
 from stmcts.world.grid import Bilinear
 
 MAX_HORIZON = 1000  # edges
@@ -132,8 +132,9 @@ class TreePlanner:
         weights = None
         if field is not None:
             field, weights = self.objectives(view, field)
+        half_width = anchor_half_width(self.rollout_depth, self.ctx.library.reach)
         info = PathInformation(view.gp, self.ctx.library, centre=view.pose, compress_above=above, products=self._products,
-                               weights=weights)
+                               weights=weights, half_width=half_width)
         return PathProblem(self.ctx.library, self.ctx.bounds, info, field, self.ctx.grid, self.arv_condition_on_path)
 
     def _search(self, problem: PathProblem, pose: np.ndarray, rng: np.random.Generator):

@@ -54,6 +54,11 @@ def make_all(paths: list[Path], out: Path, fmt: str = "png") -> dict[str, Path]:
 
     draw("rmse", lambda: figures.series_figure(runs, "rmse", "RMSE of the estimate", out / f"rmse.{fmt}"))
     draw("distance", lambda: figures.series_figure(runs, "distance", "robot–hotspot distance [m]", out / f"distance.{fmt}"))
+    if all("lost" in r.metrics for r in runs):  # runs written since the lost-track measure
+        for r in runs:
+            r.metrics["in_range"] = 1.0 - r.metrics["lost"].astype(float)
+        draw("in_range", lambda: figures.series_figure(runs, "in_range", "share with the hotspot in range",
+                                                       out / f"in_range.{fmt}"))
     draw("snapshots", lambda: figures.snapshot_figure(runs, out / f"snapshots.{fmt}"))
     for key in figures.sensitivity_axes(runs):
         safe = key.replace(".", "_").replace("/", "_")

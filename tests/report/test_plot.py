@@ -26,10 +26,14 @@ def sweep(tmp_path_factory):
 def test_plot_makes_every_figure_and_the_summary(sweep, cli, tmp_path):
     r = cli(["plot", str(sweep), "--out", str(tmp_path / "figs")])
     assert r.returncode == 0, r.stderr
-    for f in ("rmse.png", "distance.png", "snapshots.png", "summary.csv", "summary.md"):
+    for f in ("rmse.png", "distance.png", "in_range.png", "snapshots.png", "summary.csv", "summary.md"):
         assert (tmp_path / "figs" / f).stat().st_size > 0, f
     t = pd.read_csv(tmp_path / "figs" / "summary.csv")
     assert list(t["planner"]) == ["uct", "pareto", "mpts"] and set(t["n_seeds"]) == {3}
+    # the lost-track scores: the share of missions never in range, from the runs' own 'lost'
+    never = [bool(pd.read_parquet(p / "metrics.parquet")["lost"].all()) for p in sorted(sweep.glob("*_mpts_seed*"))]
+    assert t.loc[t["planner"] == "mpts", "never_found"].item() == pytest.approx(np.mean(never))
+    assert "never found" in (tmp_path / "figs" / "summary.md").read_text()
     # the table's mean RMSE is the mean over seeds of each run's mean RMSE
     mp = [pd.read_parquet(p / "metrics.parquet")["rmse"].mean() for p in sorted(sweep.glob("*_mpts_seed*"))]
     assert t.loc[t["planner"] == "mpts", "mean_rmse"].item() == pytest.approx(np.mean(mp), rel=1e-12)
