@@ -5,7 +5,7 @@
 
 OLD and NEW are run or sweep folders (anything `stmcts plot` takes). For every (planner, seed)
 present in both it reports whether the two missions are identical (every action, and every
-metric bit for bit, timing aside) and, if not, the first decision where they part; then, per
+metric both record bit for bit, timing aside) and, if not, the first decision where they part; then, per
 planner, the mean RMSE and mean distance of each side with a paired Wilcoxon signed-rank test
 of the per-seed differences, and the lost-track scores of each side (runs that record ``lost``).
 ``--markdown LABEL`` prints the per-planner summary as markdown table rows instead.
@@ -49,7 +49,8 @@ def compare(old: Path, new: Path) -> pd.DataFrame:
         ma = pd.read_parquet(A[key] / "metrics.parquet").drop(columns=TIMING, errors="ignore")
         mb = pd.read_parquet(B[key] / "metrics.parquet").drop(columns=TIMING, errors="ignore")
         ta, tb = (pd.read_parquet(f / "trajectory.parquet") for f in (A[key], B[key]))
-        identical = ma.equals(mb) and ta.equals(tb)
+        common = [c for c in ma.columns if c in mb.columns]  # a column added since OLD is not a difference
+        identical = ma[common].equals(mb[common]) and ta.equals(tb)
         row = dict(
             planner=key[0], seed=key[1], identical=identical,
             first_divergence="—" if identical else _first_divergence(ta, tb),

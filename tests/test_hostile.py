@@ -164,6 +164,13 @@ def test_resume_matches_overrides_in_any_order(cli, tmp_path):
     (["sensor.noise_std=1e200"], "sensor.noise_std=1e+200 is not allowed"),
     (["mission.steps=1e9"], "mission.steps"),
     (["output.nlpd_variance=fine"], "output.nlpd_variance='fine' is not allowed: 'coarse' or 'exact'"),
+    (["planner.reach=far"], "planner.reach='far' is not allowed: one of none, beacon"),
+    (["planner.information=entropy"], "planner.information='entropy' is not allowed: one of arv, interest"),
+    (["planner.reach_radius=0"], "planner.reach_radius=0.0 is not allowed: a distance in (0, 1e6] m"),
+    (["planner=uct", "planner.reach=beacon"], "planner.reach='beacon' is not allowed: none (UCT has no hotspot objective)"),
+    (["-m", "planner=pareto,uct", "planner.information=interest"], "planner.information='interest' is not allowed: arv"),
+    (["robot.relocate_at=0"], "robot.relocate_at=0 is not allowed: null or a step >= 1"),
+    (["robot.relocate_at=3", "robot.relocate_distance=300"], "robot.relocate_distance=300.0 is not allowed"),
 ])
 def test_values_beyond_what_the_code_handles_are_one_line(cli, tmp_path, args, needle):
     t = time.time()

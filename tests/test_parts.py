@@ -193,3 +193,16 @@ def test_a_field_the_plugins_yaml_leaves_out_says_how_to_set_it(cli, tmp_path):
         "stmcts: error: planner.turn_penalty is a field of Straight that its YAML does not list: "
         "add 'turn_penalty: ...' to the YAML, or write +planner.turn_penalty=..."), r.stderr
     assert cli([*base, "+planner.turn_penalty=2", "hydra.run.dir=b"], env=env).returncode == 0
+
+
+@pytest.mark.parametrize("planner", ["uct", "pareto", "mpts"])
+def test_the_paper_experiment_plans_with_the_papers_objectives(planner):
+    """MPTS's defaults find a lost hotspot again (beacon, interest); +experiment=paper keeps the
+    paper's objectives for each of its planners."""
+    from stmcts.config import build_planner
+
+    default = build_planner(compose([f"planner={planner}"]))
+    paper = build_planner(compose(["+experiment=paper", f"planner={planner}"]))
+    assert (str(paper.reach), str(paper.information)) == ("none", "arv")
+    expected = ("beacon", "interest") if planner == "mpts" else ("none", "arv")
+    assert (str(default.reach), str(default.information)) == expected
