@@ -16,7 +16,7 @@ from stmcts.mission import MissionError, relocate, run_mission
 from stmcts.planners import View, search
 from stmcts.planners.core import search as compiled
 from stmcts.planners.mpts import MPTS
-from stmcts.planners.reach import DETECTION_SNR, FORGET_WITHIN, Beacon, carry, interest_weights, shows_hotspot
+from stmcts.planners.reach import FALSE_ALARM, FORGET_WITHIN, Beacon, carry, detection_level, interest_weights, shows_hotspot
 from stmcts.primitives import PrimitiveLibrary
 from stmcts.report.stats import LOST_FOR_GOOD, track_scores
 from stmcts.rewards import PathInformation
@@ -123,11 +123,24 @@ def test_interest_weights_are_one_at_the_peak_and_zero_below_the_level():
     assert np.all(w(grid.points())[field.ravel() <= 0.5] == 0.0)
 
 
+def test_the_detection_level_holds_the_false_alarms_of_noise_alone_to_their_rate():
+    """Monte Carlo: n noise samples exceed the level of n samples with the probability
+    1 − (1 − FALSE_ALARM/n)^n ≤ FALSE_ALARM, within 4 Monte Carlo standard errors, for a window's
+    n and a long memory's."""
+    rng = np.random.default_rng(0)
+    for n, trials in ((5, 200_000), (35, 100_000), (1000, 10_000)):
+        level = detection_level(1.0, n)
+        rate = np.mean(rng.standard_normal((trials, n)).max(axis=1) > level)
+        exact = 1.0 - (1.0 - FALSE_ALARM / n) ** n
+        assert exact <= FALSE_ALARM and abs(rate - exact) < 4.0 * np.sqrt(exact * (1 - exact) / trials), (n, rate)
+    assert detection_level(1e-5, 35) == pytest.approx(3.44e-5, abs=1e-7)
+
+
 def test_a_model_shows_the_hotspot_only_if_its_data_do():
     """An estimate of noise can overshoot its data: the field alone is not enough."""
     X = np.column_stack([np.linspace(0, 10, 21), np.zeros(21)])
     noise = GaussianProcess(10.0, 1.0, 0.01).fit(X, np.full(21, 2e-5))
-    level = DETECTION_SNR * 1e-5
+    level = detection_level(1e-5, 21)
     loud = np.full((5, 5), 1e-4)  # a field whose peak is above the level
     assert not shows_hotspot(noise, loud, level)
     hot = GaussianProcess(10.0, 1.0, 0.01).fit(X, np.full(21, 1e-3))

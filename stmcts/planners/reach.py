@@ -23,11 +23,14 @@ Two planner options, each the paper's objective one override away:
   information about where the hotspot is, not about the empty water a model that remembers has
   not yet seen. Plain ARV while the model shows no hotspot (:func:`shows_hotspot`).
 
-The model "shows the hotspot" when one of the samples it holds exceeds DETECTION_SNR sensor-noise
-stds and so does its (predicted) estimate's peak. Not the estimate alone: the GP nearly
-interpolates its samples (σ_n² = 0.01 of the signal's variance), and an estimate of noise alone
-overshoots its data, up to 7 noise stds seen beside samples of at most 2.7; a kidnapped robot then
-chased its own noise.
+The model "shows the hotspot" when one of the samples it holds, and its (predicted) estimate's
+peak, exceed a detection level: the value that noise alone exceeds, in any of the n samples the
+model holds, with probability at most FALSE_ALARM (σ_n Φ⁻¹(1 − FALSE_ALARM / n), a union bound: 2.9
+sensor-noise stds for 5 samples, 3.4 for the window's 35, 4.3 for a transport model's 1,000). Not
+the estimate alone: the GP nearly interpolates its samples (σ_n² = 0.01 of the signal's variance),
+and an estimate of noise alone overshoots its data, up to 7 noise stds seen beside samples of at
+most 2.7; a kidnapped robot then chased its own noise. Measured on seeds 100–119 against fixed
+levels of 3, 3.5, 4 and 5 stds (docs/robustness.md).
 """
 
 from __future__ import annotations
@@ -37,16 +40,15 @@ from enum import StrEnum
 from typing import Callable
 
 import numpy as np
+from scipy.special import ndtri
 
 from stmcts.components import check, finite
 from stmcts.world.grid import Bilinear, Grid
 
-#: A mission's 60 steps sample about 2,000 independent noise values; P(one of them > 5σ) ≈ 6e-4,
-#: where 3σ (stmcts.world.fields.SENSING_SNR) would be crossed in nearly every mission. A real
-#: hotspot reaches 5σ 20.9 m from its centre (22.2 m for 3σ).
-DETECTION_SNR = 5.0
+#: The chance that a model holding noise alone shows a hotspot, at one decision.
+FALSE_ALARM = 0.01
 #: [m] A sighting is forgotten once the robot is this close to where it puts the hotspot and the
-#: model shows none: two primitives, well inside the 20.9 m at which a hotspot would show.
+#: model shows none: two primitives, well inside the 21-22 m at which a hotspot would show.
 FORGET_WITHIN = 5.0
 
 
@@ -64,15 +66,16 @@ def check_reach_radius(radius: float) -> None:
     check(finite(radius) and 0 < radius <= 1e6, "reach_radius", radius, "a distance in (0, 1e6] m")
 
 
-def detection_level(sensor_noise_std: float) -> float:
-    """The field value [units of f] above which a field shows a peak."""
-    return DETECTION_SNR * sensor_noise_std
+def detection_level(sensor_noise_std: float, n: int) -> float:
+    """The value [units of f] that noise alone exceeds in some of n samples with probability at
+    most FALSE_ALARM (module docstring)."""
+    return sensor_noise_std * float(ndtri(1.0 - FALSE_ALARM / max(int(n), 1)))
 
 
 def shows_hotspot(gp, field: np.ndarray, level: float) -> bool:
-    """Whether the model's data and its (predicted) field (ny, nx) both exceed `level` (module
-    docstring); a model whose posterior does not give its data's values (``data_max``) is judged
-    by the field alone."""
+    """Whether the model's data and its (predicted) field (ny, nx) both exceed `level`
+    (:func:`detection_level` for the model's samples); a model whose posterior does not give its
+    data's values (``data_max``) is judged by the field alone."""
     data_max = getattr(gp, "data_max", None)
     return bool(np.max(field) > level and (data_max is None or data_max() > level))
 
@@ -142,7 +145,7 @@ class Objectives:
 
     def __init__(self, reach: Reach, radius: float, information: Information, grid: Grid, sensor_noise_std: float):
         self.reach, self.information, self.grid = Reach(reach), Information(information), grid
-        self.level = detection_level(sensor_noise_std)
+        self.sensor_noise_std = sensor_noise_std
         self.beacon = Beacon(radius, grid)
 
     @property
@@ -156,8 +159,9 @@ class Objectives:
         `time`, seen from `pose`; `velocity` carries a sighting on (None: it stays)."""
         if self.papers:
             return field, None
-        shown = shows_hotspot(gp, field, self.level)
-        weights = interest_weights(field, self.grid, self.level) if shown and self.information is Information.interest else None
+        level = detection_level(self.sensor_noise_std, gp.n)
+        shown = shows_hotspot(gp, field, level)
+        weights = interest_weights(field, self.grid, level) if shown and self.information is Information.interest else None
         if self.reach is Reach.beacon:
             field = self.beacon.field(field, shown, pose, time, velocity)
         return field, weights
