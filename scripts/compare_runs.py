@@ -1,14 +1,15 @@
 #!/usr/bin/env python
 """Compare two sets of runs of the same planners and seeds, e.g. a sweep before and after a change.
 
-    .venv/bin/python scripts/compare_runs.py OLD NEW
+    .venv/bin/python scripts/compare_runs.py OLD NEW [OLD2 NEW2 ...] [--markdown LABEL]
 
 OLD and NEW are run or sweep folders (anything `stmcts plot` takes). For every (planner, seed)
 present in both it reports whether the two missions are identical (every action, and every
 metric both record bit for bit, timing aside) and, if not, the first decision where they part; then, per
 planner, the mean RMSE and mean distance of each side with a paired Wilcoxon signed-rank test
 of the per-seed differences, and the lost-track scores of each side (runs that record ``lost``).
-``--markdown LABEL`` prints the per-planner summary as markdown table rows instead.
+``--markdown LABEL`` prints the per-planner summary as markdown table rows instead. More pairs
+(``OLD NEW OLD2 NEW2 ...``) pool their runs into one paired comparison.
 """
 
 from __future__ import annotations
@@ -115,9 +116,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("old", type=Path)
     ap.add_argument("new", type=Path)
+    ap.add_argument("more", type=Path, nargs="*", metavar="OLD NEW",
+                    help="more pairs of folders: their runs are pooled with the first pair's (e.g. three starts)")
     ap.add_argument("--markdown", metavar="LABEL", help="print the summary as markdown table rows, labelled LABEL")
     args = ap.parse_args()
-    per_run = compare(args.old, args.new)
+    if len(args.more) % 2:
+        ap.error("folders come in pairs: OLD NEW [OLD NEW ...]")
+    pairs = [(args.old, args.new), *zip(args.more[::2], args.more[1::2])]
+    per_run = pd.concat([compare(a, b).assign(pair=i) for i, (a, b) in enumerate(pairs)], ignore_index=True)
     table = summary(per_run)
     if args.markdown:
         print(markdown_rows(table, args.markdown))

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Find it, keep it, find it again: Pareto MCTS and MPTS over 20 seeds with the paper's objectives
-# (planner.reach=none planner.information=arv) and with the defaults (reach=beacon,
-# information=interest), in 14 settings: the paper's world, the vortex, three far starts, the
+# (planner.reach=none planner.information=arv) and with the new ones (reach=beacon,
+# information=interest: MPTS's defaults), in 14 settings: the paper's world, the vortex, three far starts, the
 # kidnapped robot (window and transport), and each model with a perfect forecast and the default
 # error. 1,120 missions, then one markdown table of paired comparisons (docs/robustness.md,
 # docs/models.md) and the figures of each setting.
@@ -12,14 +12,17 @@ make --quiet .venv/.installed
 out="${1:-outputs/reach/$(date +%Y-%m-%d_%H-%M-%S)}"
 start=$(date +%s)
 papers=(planner.reach=none planner.information=arv)
+options=(planner.reach=beacon planner.information=interest)
 launcher=(hydra/launcher=joblib "hydra.launcher.n_jobs=${JOBS:--1}")
 
-sweep() {  # NAME OVERRIDES...: the same sweep with the paper's objectives and with the defaults
+sweep() {  # NAME OVERRIDES...: the same sweep with the paper's objectives and with the new ones
     local name=$1
     shift
-    .venv/bin/stmcts run -m planner=pareto,mpts "seed=range(0,20)" "$@" "${papers[@]}" "${launcher[@]}" \
-        "hydra.sweep.dir=$out/$name/papers"
-    .venv/bin/stmcts run -m planner=pareto,mpts "seed=range(0,20)" "$@" "${launcher[@]}" "hydra.sweep.dir=$out/$name/defaults"
+    for objectives in papers options; do
+        local -n set="$objectives"
+        .venv/bin/stmcts run -m planner=pareto,mpts "seed=range(0,20)" "$@" "${set[@]}" "${launcher[@]}" \
+            "hydra.sweep.dir=$out/$name/$objectives"
+    done
 }
 
 sweep paper_world
@@ -36,10 +39,10 @@ sweep transport model=transport
 sweep spacetime model=spacetime
 
 {
-    echo "| setting | planner | mean RMSE papers → defaults (p) | mean distance [m] (p) | lost fraction | lost for good | never found | re-acquired ≤ 12 steps |"
+    echo "| setting | planner | mean RMSE, paper's → new objectives (p) | mean distance [m] (p) | lost fraction | lost for good | never found | re-acquired ≤ 12 steps |"
     echo "|---|---|---|---|---|---|---|---|"
     for dir in "$out"/*/; do
-        .venv/bin/python scripts/compare_runs.py "$dir/papers" "$dir/defaults" --markdown "$(basename "$dir")"
+        .venv/bin/python scripts/compare_runs.py "$dir/papers" "$dir/options" --markdown "$(basename "$dir")"
     done
 } > "$out/table.md"
 for dir in "$out"/*/; do
