@@ -9,7 +9,8 @@ metric both record bit for bit, timing aside) and, if not, the first decision wh
 planner, the mean RMSE and mean distance of each side with a paired Wilcoxon signed-rank test
 of the per-seed differences, and the lost-track scores of each side (runs that record ``lost``).
 ``--markdown LABEL`` prints the per-planner summary as markdown table rows instead. More pairs
-(``OLD NEW OLD2 NEW2 ...``) pool their runs into one paired comparison.
+(``OLD NEW OLD2 NEW2 ...``) pool their runs into one paired comparison; ``--against PLANNER``
+pairs every NEW planner with OLD's runs of PLANNER instead of its own.
 """
 
 from __future__ import annotations
@@ -43,8 +44,10 @@ def _first_divergence(a: pd.DataFrame, b: pd.DataFrame) -> str:
     return f"step {int(row['step'])}, action {int(row['action'])}"
 
 
-def compare(old: Path, new: Path) -> pd.DataFrame:
+def compare(old: Path, new: Path, against: str | None = None) -> pd.DataFrame:
     A, B = _load(old), _load(new)
+    if against is not None:  # every NEW planner against OLD's runs of one planner, seed by seed
+        A = {(p, s): A[(against, s)] for (p, s) in B if (against, s) in A}
     rows = []
     for key in sorted(set(A) & set(B)):
         ma = pd.read_parquet(A[key] / "metrics.parquet").drop(columns=TIMING, errors="ignore")
@@ -119,11 +122,12 @@ def main() -> None:
     ap.add_argument("more", type=Path, nargs="*", metavar="OLD NEW",
                     help="more pairs of folders: their runs are pooled with the first pair's (e.g. three starts)")
     ap.add_argument("--markdown", metavar="LABEL", help="print the summary as markdown table rows, labelled LABEL")
+    ap.add_argument("--against", metavar="PLANNER", help="pair every NEW planner with OLD's runs of PLANNER (same seeds)")
     args = ap.parse_args()
     if len(args.more) % 2:
         ap.error("folders come in pairs: OLD NEW [OLD NEW ...]")
     pairs = [(args.old, args.new), *zip(args.more[::2], args.more[1::2])]
-    per_run = pd.concat([compare(a, b).assign(pair=i) for i, (a, b) in enumerate(pairs)], ignore_index=True)
+    per_run = pd.concat([compare(a, b, args.against).assign(pair=i) for i, (a, b) in enumerate(pairs)], ignore_index=True)
     table = summary(per_run)
     if args.markdown:
         print(markdown_rows(table, args.markdown))

@@ -258,3 +258,22 @@ def test_a_kidnapped_mission_marks_the_step_and_is_lost_right_after():
     assert m[8]["lost"] and m[8]["distance"] > 80.0 - 12.5 - 5.0
     for r in m:  # the isotropic hotspot: lost exactly beyond its 22.2 m range
         assert r["lost"] == (r["distance"] > 22.2058)
+
+
+def test_greedy_with_the_beacon_takes_the_primitive_nearest_the_peak():
+    """Greedy is MPTS's rewards one step ahead, options included: far from a hotspot the model
+    holds, the one primitive on its front is the one whose points come nearest the peak."""
+    from stmcts.planners.greedy import Greedy
+    from stmcts.planners.protocol import PlannerContext
+
+    cfg, lib, gp, pose, fc = _decision_state("mpts", 0)
+    planner = Greedy()
+    planner.reset(PlannerContext(lib, Grid(), (-75.0, 75.0), fc, fc.truth, 1e-5, 60, 5))
+    peak = np.array([40.0, 40.0])
+    hot = GaussianProcess(10.0, 1.0, 0.01).fit(peak[None], np.array([3e-3]))
+    for bearing in (0.0, 2.0):
+        pose = np.array([-30.0, -30.0, bearing])
+        d = planner.plan(View(hot, pose, 10, 0), np.random.default_rng(0))
+        valid = np.flatnonzero(lib.valid(pose, -75, 75))
+        best = valid[np.argmin([np.mean(np.hypot(*(lib.place_points(pose, k) - peak).T)) for k in valid])]
+        assert d.action == best and d.front_size == 1
