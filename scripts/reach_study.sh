@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Find it, keep it, find it again: Pareto MCTS and MPTS over 20 seeds with the paper's objectives
 # (planner.reach=none planner.information=arv) and with the new ones (reach=beacon,
-# information=interest: MPTS's defaults), in 12 settings: the paper's world, the vortex, three far starts, the
+# information=interest: MPTS's defaults), in 15 settings: the paper's world, the four other worlds, three far starts, the
 # kidnapped robot (window and transport), and each model with a perfect forecast and the default
-# error. 960 missions (about 50 min on 2 cores), then one markdown table of paired comparisons (docs/robustness.md,
+# error. 1,200 missions (about an hour on 2 cores), then one markdown table of paired comparisons (docs/robustness.md,
 # docs/models.md) and the figures of each setting.
 #   scripts/reach_study.sh [OUT]            (JOBS=N for N parallel jobs; default: every core)
 set -euo pipefail
@@ -27,6 +27,9 @@ sweep() {  # NAME OVERRIDES...: the same sweep with the paper's objectives and w
 
 sweep paper_world
 sweep vortex scenario=vortex
+sweep double_gyre scenario=double_gyre
+sweep two_hotspots scenario=two_hotspots
+sweep diffusing scenario=diffusing
 sweep far_nw "robot.start=[-60,60]"
 sweep far_ne "robot.start=[60,60]"
 sweep far_centre "robot.start=[0,0]"

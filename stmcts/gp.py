@@ -682,9 +682,12 @@ class Posterior:
     def log_marginal_likelihood(self) -> float:
         return self._lml
 
-    def data_max(self) -> float:
-        """The largest value among the data [units of y]; −inf without data (or without their values)."""
-        return float(np.max(self.y_obs_)) if self.y_obs_ is not None and self.y_obs_.size else -np.inf
+    def data_max(self) -> float | None:
+        """The largest value among the data [units of y]; −inf without data; None when the
+        posterior was not given their values."""
+        if self.y_obs_ is None:
+            return None
+        return float(np.max(self.y_obs_)) if self.y_obs_.size else -np.inf
 
     def predict_mean(self, Xs: np.ndarray) -> np.ndarray:
         Xs = np.asarray(Xs, dtype=float).reshape(-1, 2)

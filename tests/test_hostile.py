@@ -169,6 +169,7 @@ def test_resume_matches_overrides_in_any_order(cli, tmp_path):
     (["planner.reach_radius=0"], "planner.reach_radius=0.0 is not allowed: a distance in (0, 1e6] m"),
     (["planner=uct", "planner.reach=beacon"], "planner.reach='beacon' is not allowed: none (UCT has no hotspot objective)"),
     (["-m", "planner=pareto,uct", "planner.information=interest"], "planner.information='interest' is not allowed: arv"),
+    (["planner=lawnmower", "planner.reach=beacon"], "planner.reach='beacon' is not allowed: none (the lawnmower has no objectives)"),
     (["robot.relocate_at=0"], "robot.relocate_at=0 is not allowed: null or a step >= 1"),
     (["robot.relocate_at=3", "robot.relocate_distance=300"], "robot.relocate_distance=300.0 is not allowed"),
 ])

@@ -195,7 +195,7 @@ def test_a_field_the_plugins_yaml_leaves_out_says_how_to_set_it(cli, tmp_path):
     assert cli([*base, "+planner.turn_penalty=2", "hydra.run.dir=b"], env=env).returncode == 0
 
 
-@pytest.mark.parametrize("planner", ["uct", "pareto", "mpts"])
+@pytest.mark.parametrize("planner", ["uct", "pareto", "mpts", "greedy", "lawnmower", "oracle"])
 def test_the_paper_experiment_plans_with_the_papers_objectives(planner):
     """MPTS's defaults find a lost hotspot again (beacon, interest); +experiment=paper keeps the
     paper's objectives for each of its planners."""
@@ -204,5 +204,5 @@ def test_the_paper_experiment_plans_with_the_papers_objectives(planner):
     default = build_planner(compose([f"planner={planner}"]))
     paper = build_planner(compose(["+experiment=paper", f"planner={planner}"]))
     assert (str(paper.reach), str(paper.information)) == ("none", "arv")
-    expected = ("beacon", "interest") if planner == "mpts" else ("none", "arv")
+    expected = ("beacon", "interest") if planner in ("mpts", "greedy", "oracle") else ("none", "arv")
     assert (str(default.reach), str(default.information)) == expected

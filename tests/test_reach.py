@@ -185,6 +185,35 @@ def test_the_beacon_carries_its_last_sighting_with_the_current_and_forgets_it_wh
     assert b.field(flat, False, np.array([-60.0, -60.0, 0.0]), 8.0, velocity) is flat
 
 
+def test_a_sighting_is_carried_step_by_step_either_way_in_time():
+    """Each part of a step moves by that step's velocity, v(k) over [k, k + 1); a sighting that
+    describes a later time than the decision is carried back."""
+    velocity = lambda t, xy: np.array([[float(t), 0.0]])  # noqa: E731
+    np.testing.assert_allclose(carry(np.zeros(2), 2.5, 4.25, velocity), [0.5 * 2 + 3 + 0.25 * 4, 0.0])
+    np.testing.assert_allclose(carry(np.zeros(2), 4.25, 2.5, velocity), [-(0.5 * 2 + 3 + 0.25 * 4), 0.0])
+    np.testing.assert_allclose(carry(np.array([1.0, 2.0]), 3.0, 3.0, velocity), [1.0, 2.0])
+    np.testing.assert_allclose(carry(np.array([1.0, 2.0]), 0.0, 9.0, None), [1.0, 2.0])
+
+
+def test_a_sighting_carried_out_of_the_field_is_forgotten():
+    grid = Grid()
+    b = Beacon(20.0, grid)
+    b.field(_blob(grid, np.array([60.0, 0.0])), True, np.array([-60.0, 0.0, 0.0]), 0.0, None)
+    east = lambda t, xy: np.broadcast_to(np.array([5.0, 0.0]), xy.shape)  # noqa: E731
+    flat = np.zeros(grid.shape)
+    assert b.field(flat, False, np.array([-60.0, 0.0, 0.0]), 2.0, east) is not flat  # at 70 m: still in the field
+    assert b.field(flat, False, np.array([-60.0, 0.0, 0.0]), 4.0, east) is flat  # at 80 m: out of it
+    assert b.sighting is None
+
+
+def test_a_posterior_without_its_datas_values_is_judged_by_its_field():
+    from stmcts.gp import Posterior
+
+    post = Posterior(np.zeros((1, 2)), np.ones(1), np.eye(1), 10.0, 1.0, 0.01, 1.0, 0.0)
+    assert post.data_max() is None
+    assert shows_hotspot(post, np.full((3, 3), 1e-3), 5e-5)
+
+
 @pytest.mark.parametrize("bearing", [0.0, 1.0, 2.5, -2.0])
 def test_the_beacon_decision_takes_the_arm_that_points_at_the_peak(bearing):
     """A bandit with a known best arm: one edge deep (backup=horizon, horizon=1), far from a

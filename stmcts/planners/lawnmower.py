@@ -19,19 +19,27 @@ from typing import ClassVar
 
 import numpy as np
 
-from stmcts.components import positive
+from stmcts.components import check, positive
 from stmcts.planners.protocol import Decision, PlannerContext, View
+from stmcts.planners.reach import Information, Reach
 
 
 @dataclass
 class Lawnmower:
+    """reach and information take the paper's values only (the sweep has no objectives): they are
+    keys so that one override sets every planner's."""
+
     spacing: float = 30.0  # [m] between lanes
+    reach: Reach = Reach.none
+    information: Information = Information.arv
 
     name: ClassVar[str] = "lawnmower"
     baseline: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         positive("spacing", self.spacing)
+        check(str(self.reach) == "none", "reach", str(self.reach), "none (the lawnmower has no objectives)")
+        check(str(self.information) == "arv", "information", str(self.information), "arv (the lawnmower has no objectives)")
 
     def reset(self, ctx: PlannerContext) -> None:
         self.ctx = ctx

@@ -16,7 +16,8 @@ Two planner options, each the paper's objective one override away:
   peak, and when it described. When the field shows none, the sighting carried on to the
   present by the planner's current (the forecast for MPTS; Pareto MCTS has no forecast, and
   goes back to where it saw the hotspot) is the peak, at any distance. A sighting is forgotten
-  once the robot comes within FORGET_WITHIN of where it puts the hotspot and the model shows none.
+  once the robot comes within FORGET_WITHIN of where it puts the hotspot and the model shows none,
+  or once it is carried out of the field.
 * ``information=interest``: ARV with each sample point's variance reduction weighted by the
   interest w(x) in [0, 1] of the same hotspot field, 1 at its peak and 0 where it is below the
   detection level (:func:`interest_weights`; the "high-interest area" of STAMP, IROS 2023):
@@ -75,9 +76,10 @@ def detection_level(sensor_noise_std: float, n: int) -> float:
 def shows_hotspot(gp, field: np.ndarray, level: float) -> bool:
     """Whether the model's data and its (predicted) field (ny, nx) both exceed `level`
     (:func:`detection_level` for the model's samples); a model whose posterior does not give its
-    data's values (``data_max``) is judged by the field alone."""
+    data's values (no ``data_max``, or one that returns None) is judged by the field alone."""
     data_max = getattr(gp, "data_max", None)
-    return bool(np.max(field) > level and (data_max is None or data_max() > level))
+    top = data_max() if callable(data_max) else None
+    return bool(np.max(field) > level and (top is None or top > level))
 
 
 def interest_weights(field: np.ndarray, grid: Grid, level: float) -> Bilinear:
@@ -98,14 +100,22 @@ class Sighting:
 
 def carry(xy: np.ndarray, t0: float, t1: float, velocity: Callable[[int, np.ndarray], np.ndarray] | None) -> np.ndarray:
     """The point xy (2,) carried from time t0 to t1 [steps] by velocity(k, (1, 2)) -> (1, 2)
-    [m/step], one step at a time (the last by its fraction), as the transport model carries its
-    samples ahead; unmoved without a velocity."""
+    [m/step], the velocity of step k over [k, k + 1), one Euler step per (part of a) step, as the
+    transport model carries its samples; backwards (against the velocity) when t1 < t0, as for a
+    sighting that MPTS's look-ahead placed ahead of the time a later decision looks at; unmoved
+    without a velocity."""
     p = np.asarray(xy, dtype=float).copy()
-    k, left = float(t0), float(t1) - float(t0)
-    while velocity is not None and left > 1e-9:
-        frac = min(1.0, left)
-        p += frac * velocity(int(np.floor(k + 1e-9)), p[None])[0]
-        k, left = k + frac, left - frac
+    k, t1 = float(t0), float(t1)
+    while velocity is not None and abs(t1 - k) > 1e-9:
+        if t1 > k:
+            step = int(np.floor(k + 1e-9))  # the step [step, step + 1) that k lies in
+            end = min(t1, step + 1.0)
+            p += (end - k) * velocity(step, p[None])[0]
+        else:
+            step = int(np.ceil(k - 1e-9)) - 1  # the step whose end k is, or that k lies in
+            end = max(t1, float(step))
+            p -= (k - end) * velocity(step, p[None])[0]
+        k = end
     return p
 
 
@@ -115,6 +125,7 @@ class Beacon:
     def __init__(self, radius: float, grid: Grid):
         self.radius = radius
         self.points = grid.points()  # (ny * nx, 2)
+        self.lo, self.hi = float(grid.lo), float(grid.hi)
         self.sighting: Sighting | None = None
 
     def field(self, field: np.ndarray, shown: bool, pose: np.ndarray, time: float,
@@ -129,7 +140,8 @@ class Beacon:
                 return field
         elif self.sighting is not None:  # nothing to see here: head for the sighting, carried on
             peak = carry(self.sighting.xy, self.sighting.time, time, velocity)
-            if np.hypot(*(pose[:2] - peak)) <= FORGET_WITHIN:  # there, and nothing to see: forget it
+            outside = not (self.lo <= peak[0] <= self.hi and self.lo <= peak[1] <= self.hi)
+            if outside or np.hypot(*(pose[:2] - peak)) <= FORGET_WITHIN:  # gone, or here and nothing to see
                 self.sighting = None
                 return field
         else:
