@@ -26,8 +26,11 @@ Two planner options, each the paper's objective one override away:
 
 The model "shows the hotspot" when one of the samples it holds, and its (predicted) estimate's
 peak, exceed a detection level: the value that noise alone exceeds, in any of the n samples the
-model holds, with probability at most FALSE_ALARM (σ_n Φ⁻¹(1 − FALSE_ALARM / n), a union bound: 2.9
-sensor-noise stds for 5 samples, 3.4 for the window's 35, 4.3 for a transport model's 1,000). Not
+model holds, with probability at most FALSE_ALARM at one decision (σ_n Φ⁻¹(1 − FALSE_ALARM / n), a
+union bound: 2.9 sensor-noise stds for 5 samples, 3.4 for the window's 30, 4.3 for a transport
+model's 1,000). That is per decision, not per mission: far from the hotspot a window mission
+tests some 1,800 samples of noise, and about half such missions see a false sighting somewhere
+(docs/robustness.md). Not
 the estimate alone: the GP nearly interpolates its samples (σ_n² = 0.01 of the signal's variance),
 and an estimate of noise alone overshoots its data, up to 7 noise stds seen beside samples of at
 most 2.7; a kidnapped robot then chased its own noise. Measured on seeds 100–119 against fixed
@@ -46,7 +49,8 @@ from scipy.special import ndtri
 from stmcts.components import check, finite
 from stmcts.world.grid import Bilinear, Grid
 
-#: The chance that a model holding noise alone shows a hotspot, at one decision.
+#: The chance that a model holding noise alone shows a hotspot, at one decision (a mission makes
+#: 300 decisions, most of them on samples already tested).
 FALSE_ALARM = 0.01
 #: [m] A sighting is forgotten once the robot is this close to where it puts the hotspot and the
 #: model shows none: two primitives, well inside the 21-22 m at which a hotspot would show.
