@@ -63,7 +63,7 @@ def _hydra_main(argv: list[str]) -> None:
 def run(argv: list[str]) -> None:
     """Check the command line and plan every job (stmcts.preflight), then let Hydra run them; after
     a sweep, exit 1 with one line if a job did not complete."""
-    from stmcts.preflight import PreflightError, clear, failed_jobs, parse_command_line, plan
+    from stmcts.preflight import PreflightError, claim, clear, failed_jobs, parse_command_line, plan
 
     try:
         cl = parse_command_line(argv)
@@ -74,6 +74,7 @@ def run(argv: list[str]) -> None:
             return
         p = plan(cl)
         if p.runs:
+            claim(p)  # held until this process ends
             for job in p.jobs:
                 if job.action == "clear":
                     clear(job.folder)

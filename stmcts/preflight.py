@@ -28,6 +28,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from stmcts import locks
+from stmcts.identity import HOW_NOT_WHAT
+
 MAX_JOBS = 100_000
 #: The files a run writes into its folder (besides Hydra's .hydra/).
 RUN_FILES = ("manifest.json", "metrics.parquet", "trajectory.parquet", "samples.parquet", "snapshots.parquet", "stmcts.log")
@@ -51,6 +54,9 @@ class Plan:
     jobs: list[Job] = field(default_factory=list)
     pinned: list[str] = field(default_factory=list)  # overrides appended to the command line
     runs: bool = True  # False for --cfg / --info: checked, printed, not run
+    sweep_dir: Path | None = None
+    resume: bool = True
+    overwrite: bool = False
 
 
 # ------------------------------------------------------------------------------------------------
@@ -220,10 +226,6 @@ def read_manifest(folder: Path) -> dict | None | str:
     return m if isinstance(m, dict) else "unreadable"
 
 
-#: Overrides that say how to run, not what: they do not make another run.
-HOW_NOT_WHAT = ("output.resume", "output.overwrite", "output.progress")
-
-
 def identity(overrides: list) -> list[str]:
     """A job's overrides as a comparable identity: sorted, without HOW_NOT_WHAT."""
     return sorted(str(o) for o in overrides if str(o).split("=", 1)[0].lstrip("+~") not in HOW_NOT_WHAT)
@@ -236,7 +238,13 @@ def same_job(manifest: dict, overrides: list[str]) -> bool:
 
 
 def decide(job: Job, resume: bool, overwrite: bool, key: str) -> None:
-    """Set job.action from what its folder holds; PreflightError for another run's folder."""
+    """Set job.action from what its folder holds; PreflightError for another run's folder, or for
+    one that another process is writing. A completed run of the same overrides is skipped only if
+    the job finds its identity unchanged too (stmcts.runner): here, it is left alone."""
+    try:
+        locks.busy(job.folder, key, above=False)
+    except locks.Busy as e:
+        raise PreflightError(str(e)) from None
     m = read_manifest(job.folder)
     if m is None:
         leftovers = [f for f in RUN_FILES if (job.folder / f).exists()]
@@ -251,6 +259,41 @@ def decide(job: Job, resume: bool, overwrite: bool, key: str) -> None:
     what = "an unreadable manifest.json" if m == "unreadable" else (
         f"another run (planner {m.get('planner')!r}, seed {m.get('seed')!r}, overrides {m.get('overrides')!r})")
     raise PreflightError(f"{key}={job.folder} holds {what}; choose another folder, or output.overwrite=true replaces it")
+
+
+def claim(p: Plan) -> None:
+    """Hold the run's folder, or the sweep's, for the rest of this process's life (stmcts.locks),
+    then decide every job again under the lock: the folders may have changed since they were
+    planned. PreflightError if another process writes there; a folder made for the lock and not
+    kept is removed again."""
+    folder, key = (p.sweep_dir, "hydra.sweep.dir") if p.multirun else (p.jobs[0].folder, "hydra.run.dir")
+    made = [q for q in [folder, *folder.parents] if not q.exists()]
+    try:
+        locks.busy(folder, key)  # the folders above, as well
+        locks.hold(folder, key)
+    except locks.Busy as e:
+        raise PreflightError(str(e)) from None
+    except OSError as e:
+        raise PreflightError(f"{key}={folder}: cannot write there ({e.strerror or e})") from None
+    try:
+        if not p.multirun:
+            decide(p.jobs[0], p.resume, p.overwrite, key)
+            return
+        existing = {q.name for q in folder.iterdir()}
+        top = len(folder.parts) + 1
+        for job in p.jobs:
+            if job.folder.name in existing or len(job.folder.parts) > top:
+                decide(job, p.resume, p.overwrite, "hydra.sweep.subdir")
+    except PreflightError:
+        locks.release(folder)
+        if made:
+            (folder / locks.LOCK).unlink(missing_ok=True)
+        for q in made:
+            try:
+                q.rmdir()
+            except OSError:
+                break
+        raise
 
 
 def clear(folder: Path) -> None:
@@ -419,7 +462,8 @@ def plan(cl: CommandLine) -> Plan:
             _check_hydra(cfg0)
             resume = bool(OmegaConf.select(cfg0, "output.resume"))
             overwrite = bool(OmegaConf.select(cfg0, "output.overwrite"))
-            out = Plan(multirun=multirun, runs=not cl.prints)
+            out = Plan(multirun=multirun, runs=not cl.prints, resume=resume, overwrite=overwrite,
+                       pinned=["hydra.output_subdir=null"])  # stmcts.runner writes .hydra/ once a job runs
             if multirun and out.runs:
                 _check_cluster(cfg0)
             # 3. the jobs and their folders
@@ -437,6 +481,7 @@ def plan(cl: CommandLine) -> Plan:
                 return out
             sweep_dir = _resolved(cfg0, "hydra.sweep.dir")
             check_folder(Path(sweep_dir), "hydra.sweep.dir")
+            out.sweep_dir = Path(sweep_dir)
             out.pinned.append(f"hydra.sweep.dir={_quote(sweep_dir)}")
             template = OmegaConf.to_container(cfg0.hydra.sweep, resolve=False)["subdir"]
             task_keys = [k for k, _, _ in lists if not k.lstrip("+~").startswith(("hydra.", "hydra/"))]
@@ -548,6 +593,9 @@ def _check_hydra(cfg) -> None:
     """The hydra.* values stmcts relies on."""
     from omegaconf import OmegaConf
 
+    if OmegaConf.select(cfg, "hydra.output_subdir") != ".hydra":
+        raise PreflightError("hydra.output_subdir cannot be changed: stmcts writes each run's .hydra/ itself, "
+                             "once the run starts, and stmcts plot reads it there")
     target = str(OmegaConf.select(cfg, "hydra.launcher._target_") or "")
     if "joblib" in target.lower():
         n = OmegaConf.select(cfg, "hydra.launcher.n_jobs")
@@ -577,6 +625,9 @@ def _check_cluster(cfg) -> None:
 
     from omegaconf import OmegaConf
 
+    if OmegaConf.select(cfg, "hydra.output_subdir") != ".hydra":
+        raise PreflightError("hydra.output_subdir cannot be changed: stmcts writes each run's .hydra/ itself, "
+                             "once the run starts, and stmcts plot reads it there")
     target = str(OmegaConf.select(cfg, "hydra.launcher._target_") or "")
     if target.endswith(".SlurmLauncher") and shutil.which("srun") is None:
         raise PreflightError("hydra/launcher=slurm needs a Slurm cluster, and this machine has no srun on PATH; "

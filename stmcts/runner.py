@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stmcts import locks
 from stmcts.config import Config, ConfigError, to_config
 
 log = logging.getLogger("stmcts")
@@ -89,9 +90,11 @@ def summary(cfg: Config, name: str, metrics, wall: float, folder: Path) -> str:
 
 def run_to_folder(
     cfg: Config, folder: Path, progress: bool = False, overrides: list[str] | None = None, name: str | None = None,
+    identity: dict | None = None,
 ) -> dict:
     """Run one mission writing its tables and manifest into `folder`; return the manifest.
-    `name` labels the planner (default: its class's ``name``).
+    `name` labels the planner (default: its class's ``name``); `identity` (stmcts.identity.of) is
+    recorded in the manifest, the resolved config beside it.
 
     After every step the tables, then the manifest (with steps_completed), are rewritten
     atomically inside a section that holds SIGINT/SIGTERM back, so they always agree. A signal
@@ -106,6 +109,9 @@ def run_to_folder(
     planner = build_planner(cfg)
     name = name or planner_name(planner)
     manifest = io.new_manifest(cfg.seed, name, overrides or [], baseline=bool(getattr(planner, "baseline", False)))
+    if identity is not None:
+        manifest["identity"] = {k: identity[k] for k in ("digest", "stmcts", "inputs")}
+        manifest["config"] = identity["config"]
     io.write_json(manifest, folder / io.MANIFEST)
     start = time.perf_counter()
     state: dict = {"steps": 0, "log": None}
@@ -169,21 +175,46 @@ def run_to_folder(
     return manifest
 
 
-def _completed(folder: Path, overrides: list[str]) -> float | None:
-    """Mean RMSE of a completed run with these overrides already in `folder`, else None."""
+def _previous(folder: Path, overrides: list[str], ident: dict) -> tuple[float | None, str | None]:
+    """(mean RMSE, None) of a completed run of this very job in `folder`: the same overrides and
+    the same identity (stmcts.identity); else (None, why a completed run with these overrides
+    does not count), or (None, None) when there is none."""
     import json
+
+    from stmcts import identity
+    from stmcts.preflight import same_job
 
     try:
         manifest = json.loads((folder / "manifest.json").read_text())
-        from stmcts.preflight import same_job
-
-        if manifest.get("status") != "completed" or not same_job(manifest, overrides):
-            return None
+    except (OSError, ValueError):
+        return None, None
+    if not isinstance(manifest, dict) or manifest.get("status") != "completed" or not same_job(manifest, overrides):
+        return None, None
+    why = identity.difference(manifest, ident)
+    if why is not None:
+        return None, why
+    try:
         import pandas as pd
 
-        return float(pd.read_parquet(folder / "metrics.parquet")["rmse"].mean())
-    except Exception:  # noqa: BLE001 - no, or an unreadable, previous run: run it
-        return None
+        return float(pd.read_parquet(folder / "metrics.parquet")["rmse"].mean()), None
+    except Exception:  # noqa: BLE001 - an unreadable table: run it again
+        return None, "its metrics.parquet cannot be read"
+
+
+def _write_hydra_files(folder: Path, dcfg, hc) -> None:
+    """Hydra's record of the job (.hydra/config.yaml, hydra.yaml, overrides.yaml), written once the
+    job is known to run, so that a skipped run's files stay those of the run they describe (the
+    pre-run check sets hydra.output_subdir to null for this)."""
+    from omegaconf import OmegaConf
+
+    from stmcts import io
+
+    out = folder / ".hydra"
+    out.mkdir(parents=True, exist_ok=True)
+    for name, node in (("config.yaml", dcfg), ("hydra.yaml", OmegaConf.create({"hydra": hc})),
+                       ("overrides.yaml", hc.overrides.task)):
+        text = OmegaConf.to_yaml(node)
+        io.atomic_write(out / name, lambda tmp, text=text: Path(tmp).write_text(text))
 
 
 def _main_thread() -> bool:
@@ -210,28 +241,60 @@ def run_job(dcfg) -> float:
     folder = Path(hc.runtime.output_dir)
     overrides = list(hc.overrides.task)
     name = str(hc.runtime.choices.get("planner") or "") or None
-    done = _completed(folder, overrides) if cfg.output.resume else None
-    if done is not None:
-        log.info("%s already holds this completed run; skipped (output.resume=false reruns it)", folder)
-        return done
+    job = f"job {hc.job.num} ({' '.join(overrides)}): " if multirun else ""
     try:
+        locks.hold(folder, "hydra.sweep.subdir" if multirun else "hydra.run.dir")
+    except locks.Busy as e:
+        print(f"stmcts: error: {job}{e}", file=sys.stderr)
+        if multirun:
+            return float("nan")
+        raise SystemExit(2)
+    except OSError as e:
+        print(f"stmcts: error: {job}cannot write {folder}: {e.strerror or e}", file=sys.stderr)
+        if multirun:
+            return float("nan")
+        raise SystemExit(1)
+    try:
+        return _run_held(cfg, dcfg, hc, folder, overrides, name, job, multirun, progress)
+    finally:
+        if multirun:  # a worker may run the next job; a single run keeps its folder to the end
+            locks.release(folder)
+
+
+def _run_held(cfg, dcfg, hc, folder: Path, overrides: list[str], name, job: str, multirun: bool, progress: bool) -> float:
+    from omegaconf import OmegaConf
+
+    from stmcts import identity
+    from stmcts.preflight import clear
+
+    ident = identity.of(OmegaConf.to_container(dcfg, resolve=True), Path(hc.runtime.cwd))
+    if cfg.output.resume:
+        done, why = _previous(folder, overrides, ident)
+        if done is not None:
+            # not the run's log: a skipped run's files stay as they are
+            print(f"stmcts: {folder} already holds this completed run; skipped (output.resume=false reruns it)")
+            return done
+        if why is not None:
+            log.warning("%s holds a completed run of these overrides, but %s: running it again", folder, why)
+            clear(folder)
+    try:
+        _write_hydra_files(folder, dcfg, hc)
         if progress:
             from tqdm.contrib.logging import logging_redirect_tqdm
 
             with logging_redirect_tqdm():
-                manifest = run_to_folder(cfg, folder, progress=True, overrides=overrides, name=name)
+                manifest = run_to_folder(cfg, folder, progress=True, overrides=overrides, name=name, identity=ident)
         else:
-            manifest = run_to_folder(cfg, folder, overrides=overrides, name=name)
+            manifest = run_to_folder(cfg, folder, overrides=overrides, name=name, identity=ident)
     except Exception as e:  # noqa: BLE001 - one line for the user; the traceback goes to the log
         from stmcts.mission import MissionError
 
         _log_traceback(folder)
-        job = f"job {hc.job.num} ({' '.join(overrides)}): " if multirun else ""
         if isinstance(e, OSError):
             cause = f"cannot write {getattr(e, 'filename', None) or folder}: {e.strerror or e}"
         else:
             cause = str(e) if isinstance(e, MissionError) else f"{type(e).__name__}: {e}"
-        print(f"stmcts: error: {job}{cause} (run folder {folder} marked failed)", file=sys.stderr)
+        print(f"stmcts: error: {job}{cause} ({_what_the_manifest_says(folder)})", file=sys.stderr)
         if multirun:  # the sweep goes on; the command exits 1 at the end (stmcts.cli.run)
             return float("nan")
         raise SystemExit(1)
@@ -239,6 +302,19 @@ def run_job(dcfg) -> float:
     import pandas as pd
 
     return float(pd.read_parquet(folder / "metrics.parquet")["rmse"].mean())
+
+
+def _what_the_manifest_says(folder: Path) -> str:
+    """After a failure: whether the manifest on disk says so (it cannot when the disk is full)."""
+    import json
+
+    try:
+        status = json.loads((folder / "manifest.json").read_text()).get("status")
+    except (OSError, ValueError, AttributeError):
+        status = None
+    if status == "failed":
+        return f"run folder {folder} marked failed"
+    return f"the manifest in {folder} could not be updated and says {status!r}" if status else f"no manifest in {folder}"
 
 
 def _log_traceback(folder: Path) -> None:

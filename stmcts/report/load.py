@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from stmcts.preflight import HOW_NOT_WHAT
+from stmcts.identity import HOW_NOT_WHAT
 
 #: Settings that never define a comparison group: the seed, Hydra's own, and the output keys
 #: that change no number in the tables (how to run; which snapshots to keep). Any other output
