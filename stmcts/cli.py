@@ -85,12 +85,41 @@ def run(argv: list[str]) -> None:
     if p.multirun:
         _no_second_validation()
     pinned = {o.split("=", 1)[0] for o in p.pinned}  # the folders, resolved once: given twice, the manifest shows both
-    _hydra_main([*cl.flags, *(o for o in cl.given if o.split("=", 1)[0] not in pinned), *p.pinned])
+    _launch([*cl.flags, *(o for o in cl.given if o.split("=", 1)[0] not in pinned), *p.pinned], p)
     if p.multirun and p.runs:
         bad = failed_jobs(p)
         if bad:
             names = ", ".join(j.folder.name for j in bad[:5]) + (f" and {len(bad) - 5} more" if len(bad) > 5 else "")
             _error(f"{len(bad)} of {len(p.jobs)} jobs did not complete ({names}); each one's line above says why", code=1)
+
+
+def _launch(argv: list[str], p) -> None:
+    """Hydra's app on the planned jobs. What fails in Hydra itself rather than in a job (a job's
+    folder that cannot be made mid-sweep, say) is one line and exit 1, as a job's failure is;
+    HYDRA_FULL_ERROR=1, set by the user, shows Hydra's traceback instead."""
+    import os
+
+    from stmcts.preflight import failed_jobs
+
+    if "HYDRA_FULL_ERROR" in os.environ:
+        _hydra_main(argv)
+        return
+    os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra then lets its errors through, to be said here in one line
+    try:
+        _hydra_main(argv)
+    except Exception as e:  # noqa: BLE001 - one line for the user
+        if _SIGINTS:
+            raise
+        if isinstance(e, OSError):
+            cause = f"cannot write {getattr(e, 'filename', None) or 'a run folder'}: {e.strerror or e}"
+        else:
+            cause = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+        if p.multirun and p.runs:
+            bad = failed_jobs(p)
+            cause += f"; the sweep stopped with {len(bad)} of {len(p.jobs)} jobs not completed (the same command resumes it)"
+        _error(cause, code=1)
+    finally:
+        os.environ.pop("HYDRA_FULL_ERROR", None)
 
 
 def _no_second_validation() -> None:

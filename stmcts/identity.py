@@ -74,6 +74,11 @@ def inputs(config: dict, cwd: Path) -> dict[str, str]:
         path = None
         if key.endswith("_target_"):
             path = _source(value)
+        elif value.startswith("pkg:"):  # a file shipped with the package (stmcts/data/)
+            from importlib.resources import files
+
+            p = Path(str(files("stmcts").joinpath("data", value[4:])))
+            path = p if p.is_file() else None
         else:
             p = Path(value).expanduser()
             p = p if p.is_absolute() else cwd / p
@@ -145,5 +150,9 @@ def difference(manifest: dict, ident: dict) -> str | None:
     ia, ib = old.get("inputs") or {}, ident["inputs"]
     for k in sorted(set(ia) | set(ib)):
         if ia.get(k) != ib.get(k):
-            return f"the file {k} names has changed" if k in ia and k in ib else f"{k} names {'a file' if k in ib else 'no file'} now"
+            if k not in ia or k not in ib:
+                return f"{k} names {'a file' if k in ib else 'no file'} now"
+            if k.endswith("_target_"):
+                return f"the source of {b.get(k)} ({k}) has changed"
+            return f"the file {k} names has changed"
     return "its identity differs"

@@ -261,6 +261,13 @@ def decide(job: Job, resume: bool, overwrite: bool, key: str) -> None:
     raise PreflightError(f"{key}={job.folder} holds {what}; choose another folder, or output.overwrite=true replaces it")
 
 
+def _not_busy(folder: Path, key: str) -> None:
+    try:
+        locks.busy(folder, key)
+    except locks.Busy as e:
+        raise PreflightError(str(e)) from None
+
+
 def claim(p: Plan) -> None:
     """Hold the run's folder, or the sweep's, for the rest of this process's life (stmcts.locks),
     then decide every job again under the lock: the folders may have changed since they were
@@ -296,10 +303,15 @@ def claim(p: Plan) -> None:
         raise
 
 
-def clear(folder: Path) -> None:
-    """Remove an old run's files from its folder (Hydra rewrites .hydra/ itself)."""
+def clear(folder: Path, log_open: bool = False) -> None:
+    """Remove an old run's files from its folder (stmcts.runner rewrites .hydra/ once the job
+    runs). With `log_open` (a job clearing its own folder, its log already open for appending),
+    the log is emptied rather than removed, so that what the job logs next still lands in it."""
     for f in RUN_FILES:
         try:
+            if log_open and f == "stmcts.log" and (folder / f).is_file():
+                os.truncate(folder / f, 0)
+                continue
             (folder / f).unlink(missing_ok=True)
         except IsADirectoryError:
             raise PreflightError(f"{folder / f} is a folder where a run's file belongs") from None
@@ -475,6 +487,7 @@ def plan(cl: CommandLine) -> Plan:
                         and not o.get_key_element().startswith("+hydra")]
                 job = Job(0, task, Path(run_dir))
                 if out.runs:
+                    _not_busy(job.folder, "hydra.run.dir")
                     decide(job, resume, overwrite, "hydra.run.dir")
                 out.jobs.append(job)
                 out.pinned.append(f"hydra.run.dir={_quote(run_dir)}")
@@ -482,6 +495,8 @@ def plan(cl: CommandLine) -> Plan:
             sweep_dir = _resolved(cfg0, "hydra.sweep.dir")
             check_folder(Path(sweep_dir), "hydra.sweep.dir")
             out.sweep_dir = Path(sweep_dir)
+            if out.runs:
+                _not_busy(out.sweep_dir, "hydra.sweep.dir")
             out.pinned.append(f"hydra.sweep.dir={_quote(sweep_dir)}")
             template = OmegaConf.to_container(cfg0.hydra.sweep, resolve=False)["subdir"]
             task_keys = [k for k, _, _ in lists if not k.lstrip("+~").startswith(("hydra.", "hydra/"))]

@@ -275,8 +275,8 @@ def _run_held(cfg, dcfg, hc, folder: Path, overrides: list[str], name, job: str,
             print(f"stmcts: {folder} already holds this completed run; skipped (output.resume=false reruns it)")
             return done
         if why is not None:
-            log.warning("%s holds a completed run of these overrides, but %s: running it again", folder, why)
-            clear(folder)
+            clear(folder, log_open=True)
+            log.warning("%s held a completed run of these overrides, but %s: running it again", folder, why)
     try:
         _write_hydra_files(folder, dcfg, hc)
         if progress:

@@ -345,6 +345,10 @@ def test_a_full_disk_is_one_line_and_keeps_the_completed_steps(tmp_path):
         assert len(line) == 1 and "No space left on device" in line[0] and str(mnt) in line[0], r.stderr
         m = pd.read_parquet(mnt / "run" / "metrics.parquet")  # whole, if short
         assert len(m) >= 1 and list(m["step"]) == list(range(len(m)))
+        status = json.loads((mnt / "run" / "manifest.json").read_text())["status"]
+        # the line says what the manifest says: failed, or (a full disk) that it could not be updated
+        assert ("marked failed" in line[0]) == (status == "failed"), (status, line[0])
+        assert status == "failed" or f"says {status!r}" in line[0], (status, line[0])
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True)
 

@@ -97,13 +97,23 @@ def _yaml(path: Path) -> Any:
         return None
 
 
-def _settings(folder: Path, overrides: dict[str, str]) -> dict[str, Any]:
-    """The run's composed config, flattened, plus its config-group choices as keys 'group/name'
-    ('env/current': 'vortex', 'scenario': 'paper', ...)."""
-    cfg = _yaml(folder / ".hydra" / "config.yaml")
+def _settings(folder: Path, overrides: dict[str, str], manifest: dict) -> dict[str, Any]:
+    """The run's resolved config, flattened, plus its config-group choices as keys 'group/name'
+    ('env/current': 'vortex', 'scenario': 'paper', ...), and what else its identity holds: each
+    input file's hash ('env.current.path#sha256') and the package's version ('stmcts'), so that
+    runs made from other inputs never share a group. The config is the one the manifest records
+    with the run's data; runs from before it was recorded fall back to .hydra/config.yaml."""
+    cfg = manifest.get("config")
+    ident = manifest.get("identity")
+    if not isinstance(cfg, dict):
+        cfg = _yaml(folder / ".hydra" / "config.yaml")
     if not isinstance(cfg, dict):
         return dict(overrides)
     out = flatten(cfg)
+    if isinstance(ident, dict):
+        out["stmcts"] = str(ident.get("stmcts"))
+        for key, digest in (ident.get("inputs") or {}).items():
+            out[f"{key}#sha256"] = str(digest)[:12]
     hydra = _yaml(folder / ".hydra" / "hydra.yaml")
     choices = (((hydra or {}).get("hydra") or {}).get("runtime") or {}).get("choices") if isinstance(hydra, dict) else None
     if isinstance(choices, dict):
@@ -124,6 +134,11 @@ def _manifest_problem(m: Any) -> str | None:
         return f"manifest.json has seed {seed!r}, not an integer >= 0"
     if m.get("overrides") is not None and not (isinstance(m["overrides"], list) and all(isinstance(o, str) for o in m["overrides"])):
         return "manifest.json's overrides are not a list of strings"
+    for key in ("config", "identity"):
+        if m.get(key) is not None and not isinstance(m[key], dict):
+            return f"manifest.json's {key} is not a mapping"
+    if isinstance(m.get("identity"), dict) and not isinstance(m["identity"].get("inputs") or {}, dict):
+        return "manifest.json's identity.inputs is not a mapping"
     return None
 
 
@@ -201,7 +216,7 @@ def load_runs(paths: list[Path], progress: bool | None = None) -> tuple[list[Run
         seen[key] = folder
         overrides = _parse_overrides(manifest.get("overrides"))
         runs.append(
-            Run(folder, str(manifest["planner"]), int(manifest["seed"]), _settings(folder, overrides),
+            Run(folder, str(manifest["planner"]), int(manifest["seed"]), _settings(folder, overrides, manifest),
                 frozenset(overrides), metrics, baseline=manifest.get("baseline") is True)
         )
     if bar is not None:
