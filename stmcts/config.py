@@ -278,7 +278,12 @@ def validate(cfg: Config) -> None:
     """Build every pluggable part once (construction only: cheap, nothing written), so that a
     bad key or value fails here with one line, before anything runs; then the combinations."""
     truth = build_current(cfg)
-    build_forecast_base(cfg, truth)
+    base = build_forecast_base(cfg, truth)
+    t_truth, t_forecast = getattr(truth, "start_time", None), getattr(base, "start_time", None)
+    if base is not truth and t_truth is not None and t_forecast is not None and t_truth != t_forecast:
+        raise ConfigError("forecast.file.start", getattr(base, "start", None),
+                          f"the truth's step 0, {t_truth.astype('datetime64[s]')}, not {t_forecast.astype('datetime64[s]')}: "
+                          "give both the same start (env.current.start, which scenario=netcdf_example's forecast inherits)")
     build_field(cfg)
     planner = build_planner(cfg)
     model = build_model(cfg)

@@ -9,11 +9,19 @@ grid with a time axis. The mission's field [lo, hi]² is placed on the file as f
   about the centre, x = R cos(lat₀) (lon − lon₀) π/180, y = R (lat − lat₀) π/180, R = 6,371 km
   (good to 0.1% over tens of kilometres). One field metre is box_size / width real metres.
 * **Time.** Step t is the instant `start` + t · `seconds_per_step` (`start`: an ISO time, or the
-  file's first time). A velocity v [m/s] becomes v · seconds_per_step / scale field metres per
-  step.
+  file's first time). The time axis must hold dates (CF units "<unit> since <date>"). A velocity
+  v [m/s] becomes v · seconds_per_step / scale field metres per step.
 * **Interpolation.** Bilinear in space on the file's grid, linear in time. Land and missing
   values (NaN or the variable's _FillValue) count as zero velocity; one warning counts the
   masked cells of the box over the mission.
+* **Staggered grids.** u and v may lie on different coordinates (an Arakawa C grid: u on the
+  cells' east and west faces, v on their north and south faces). Each is then interpolated
+  bilinearly on its own grid to the union of both grids' nodes where both are defined; bilinear
+  interpolation on that finer grid reproduces each component's own bilinear interpolant.
+* **Checks** (:func:`check_velocities`, before anything runs). The part of the file the mission
+  reads, over its time span, must hold a velocity in at least MIN_DATA_FRACTION of its cells at
+  every time, no speed above MAX_SPEED, and, once mapped to field metres, no speed above one
+  field width a step.
 
 Needs the optional extra ``pip install 'stmcts[data]'`` (xarray with h5netcdf); without it,
 building this current is a one-line error saying so.
@@ -23,6 +31,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
@@ -34,6 +43,13 @@ from stmcts.components import ConfigError, check, finite, positive
 
 log = logging.getLogger("stmcts")
 EARTH_RADIUS = 6_371_000.0  # [m]
+#: [m/s] No ocean current is faster: the strongest tidal races peak near it, the Gulf Stream at
+#: about 2.5. Above it is an undeclared fill value (-9999, 1e30) or a wrong unit.
+MAX_SPEED = 10.0
+#: The cells around the mission's box that must hold a velocity at each of the mission's times.
+MIN_DATA_FRACTION = 0.5
+#: [m] box_size: from a metre of water to half the Earth's circumference.
+BOX_SIZE_RANGE = (1.0, 2.0e7)
 U_NAMES = ("u", "uo", "water_u", "ucur", "u_velocity", "eastward_velocity")
 V_NAMES = ("v", "vo", "water_v", "vcur", "v_velocity", "northward_velocity")
 U_STANDARD = ("eastward_sea_water_velocity", "surface_eastward_sea_water_velocity", "eastward_velocity")
@@ -41,14 +57,37 @@ V_STANDARD = ("northward_sea_water_velocity", "surface_northward_sea_water_veloc
 VELOCITY_UNITS = {"m s-1": 1.0, "m/s": 1.0, "m s^-1": 1.0, "meter second-1": 1.0, "meters second-1": 1.0,
                   "meters/second": 1.0, "metre second-1": 1.0, "ms-1": 1.0, "m.s-1": 1.0,
                   "cm s-1": 0.01, "cm/s": 0.01, "centimeter second-1": 0.01}
+#: axis: (its CF `axis` attribute, coordinate names, CF standard names). A name's staggering
+#: suffix (lon_u, xi_v, eta_rho) is dropped before it is compared.
+AXES = {
+    "time": ("t", ("time", "t"), ("time",)),
+    "x": ("x", ("lon", "longitude", "x", "xi", "nav_lon"), ("longitude", "projection_x_coordinate", "grid_longitude")),
+    "y": ("y", ("lat", "latitude", "y", "eta", "nav_lat"), ("latitude", "projection_y_coordinate", "grid_latitude")),
+}
+_STAGGER_SUFFIX = re.compile(r"_(u|v|rho|psi)$")
 _CACHE: dict[tuple, Any] = {}
 
 
 def resolve_path(path: str) -> Path:
-    """A file path; 'pkg:NAME' names a file shipped in stmcts/data/."""
+    """A file path; 'pkg:NAME' names a file shipped in stmcts/data/. A relative path is relative
+    to the folder the command was run in, also inside a job that runs elsewhere (Hydra's
+    ``hydra.job.chdir=true``, a launcher's worker)."""
     if path.startswith("pkg:"):
         return Path(str(files("stmcts").joinpath("data", path[4:])))
-    return Path(path).expanduser()
+    p = Path(path).expanduser()
+    return p if p.is_absolute() else _original_cwd() / p
+
+
+def _original_cwd() -> Path:
+    """The folder the command was run in: Hydra's runtime.cwd inside a job, else this process's."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        if HydraConfig.initialized() and HydraConfig.get().runtime.cwd:
+            return Path(HydraConfig.get().runtime.cwd)
+    except Exception:  # noqa: BLE001 - no Hydra, or a config without its runtime: this process's folder
+        pass
+    return Path.cwd()
 
 
 def _open(path: Path, key: str):
@@ -64,34 +103,159 @@ def _open(path: Path, key: str):
         raise ConfigError(key, message=f"cannot read {path} as NetCDF ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from None
 
 
-def _find_var(ds, name: str, names: tuple, standard: tuple, key: str):
+def _find_var(ds, name: str, names: tuple, standard: tuple, key: str, path: Path):
     """The variable `name`; for the default name, also one with the CF standard name or a common
     product's name (uo, water_u, ...)."""
     if name in ds.variables:
         return ds[name]
     if name != names[0]:
-        raise ConfigError(key, name, f"a variable of {sorted(ds.data_vars)}")
+        raise ConfigError(key, name, f"a variable of {sorted(ds.data_vars)} in {path}")
     for v in ds.data_vars.values():
         if v.attrs.get("standard_name") in standard:
             return v
     for n in names:
         if n in ds.variables:
             return ds[n]
-    raise ConfigError(key, name, f"a variable of {sorted(ds.data_vars)} (or one with standard_name {standard[0]})")
+    raise ConfigError(key, name, f"a variable of {sorted(ds.data_vars)} in {path} (or one with standard_name {standard[0]})")
 
 
-def _coord(ds, var, candidates: tuple, key: str) -> str:
-    for c in var.dims:
-        if c.lower() in candidates or ds[c].attrs.get("standard_name") in candidates or ds[c].attrs.get("axis", "").lower() in candidates:
-            return c
-    raise ConfigError(key, message=f"no {candidates[0]} coordinate among {list(var.dims)}")
+def _axis_dim(ds, var, axis: str, path: Path) -> str:
+    """The dimension of `var` along `axis` (AXES), by name, standard name or axis attribute."""
+    attr, names, standard = AXES[axis]
+    for d in var.dims:
+        a = ds[d].attrs
+        if _STAGGER_SUFFIX.sub("", d.lower()) in names or a.get("standard_name") in standard or str(a.get("axis", "")).lower() == attr:
+            return d
+    raise ConfigError("path", message=f"{path}: variable {var.name!r} has no {names[0]} coordinate among {list(var.dims)}")
+
+
+@dataclass(frozen=True)
+class _Component:
+    """One velocity component as the file holds it: `data` (time, y, x) at the chosen level, in
+    m/s once multiplied by `factor`, on the grid xs (nx,) × ys (ny,) [degrees or m]."""
+
+    data: Any  # an xarray DataArray, read lazily
+    dims: tuple[str, str, str]  # (time, y, x)
+    times: np.ndarray
+    xs: np.ndarray
+    ys: np.ndarray
+    geographic: bool
+    factor: float
+
+
+def _component(ds, var, key: str, depth_index: int, path: Path) -> _Component:
+    units = str(var.attrs.get("units", "")).strip()
+    if units not in VELOCITY_UNITS:
+        raise ConfigError(key, message=f"{path}: variable {var.name!r} has units {units!r}, not a velocity "
+                                       f"(allowed: m s-1, m/s, cm s-1, ...)")
+    if not np.issubdtype(var.dtype, np.number):
+        raise ConfigError(key, message=f"{path}: variable {var.name!r} holds {var.dtype}, not numbers")
+    tdim, xdim, ydim = (_axis_dim(ds, var, a, path) for a in ("time", "x", "y"))
+    others = [d for d in var.dims if d not in (tdim, xdim, ydim)]
+    if not others:
+        check(depth_index == 0, "depth_index", depth_index, f"0: the variable {var.name!r} of {path} has no depth axis")
+    for d in others:
+        n = ds.sizes[d]
+        check(0 <= depth_index < n, "depth_index", depth_index, f"a level of the {d!r} axis of {path}, 0 to {n - 1}")
+    axes = []
+    for d in (xdim, ydim):
+        try:
+            a = np.asarray(ds[d].values, dtype=float)
+        except (TypeError, ValueError):
+            a = np.array([np.nan])
+        if a.size < 2 or not np.all(np.diff(a) > 0):
+            raise ConfigError("path", message=f"coordinate {d!r} of {path} is not increasing")
+        axes.append(a)
+    geographic = xdim.lower().startswith(("lon", "longitude", "nav_lon")) or str(ds[xdim].attrs.get("units", "")).startswith("degree")
+    return _Component(var.isel({d: depth_index for d in others}).transpose(tdim, ydim, xdim), (tdim, ydim, xdim),
+                      ds[tdim].values, axes[0], axes[1], geographic, VELOCITY_UNITS[units])
+
+
+def _common_axis(a: np.ndarray, b: np.ndarray, name: str, path: Path) -> np.ndarray:
+    """The nodes of two increasing axes where both are defined: a itself if they are equal."""
+    if np.array_equal(a, b):
+        return a
+    both = np.union1d(a, b)
+    both = both[(both >= max(a[0], b[0])) & (both <= min(a[-1], b[-1]))]
+    if both.size < 2:
+        raise ConfigError("path", message=f"{path}: u and v share no stretch of the {name} axis")
+    return both
+
+
+def _cover(src: np.ndarray, dst: np.ndarray) -> slice:
+    """The nodes of `src` (increasing) that bracket dst[0] .. dst[-1]."""
+    i0 = max(int(np.searchsorted(src, dst[0], side="right")) - 1, 0)
+    i1 = min(int(np.searchsorted(src, dst[-1], side="left")) + 1, src.size)
+    return slice(i0, i1)
+
+
+def _linear_along(F: np.ndarray, src: np.ndarray, dst: np.ndarray, axis: int) -> np.ndarray:
+    """F sampled at the nodes src along `axis`, linearly interpolated to dst (within src). At a
+    node of src the value is that node's exactly, so a missing neighbour does not spread."""
+    i = np.clip(np.searchsorted(src, dst, side="right") - 1, 0, src.size - 2)
+    w = (dst - src[i]) / (src[i + 1] - src[i])
+    shape = [1] * F.ndim
+    shape[axis] = -1
+    w = w.reshape(shape)
+    a, b = np.take(F, i, axis=axis), np.take(F, i + 1, axis=axis)
+    return np.where(w == 0.0, a, np.where(w == 1.0, b, (1.0 - w) * a + w * b))
+
+
+def _sample(c: _Component, times: slice, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """(nt, ny, nx) velocity [m/s] of component c at the nodes xs × ys [file coordinates], which
+    lie within its grid (bilinear on its own grid; its own values where the nodes are its own)."""
+    tdim, ydim, xdim = c.dims
+    jx, jy = _cover(c.xs, xs), _cover(c.ys, ys)
+    F = np.asarray(c.data.isel({tdim: times, ydim: jy, xdim: jx}).values, dtype=float) * c.factor
+    if not np.array_equal(c.xs[jx], xs):
+        F = _linear_along(F, c.xs[jx], xs, axis=2)
+    if not np.array_equal(c.ys[jy], ys):
+        F = _linear_along(F, c.ys[jy], ys, axis=1)
+    return F
+
+
+def _iso(t) -> str:
+    return str(np.datetime_as_string(np.datetime64(t, "s")))
+
+
+def check_velocities(U: np.ndarray, V: np.ndarray, times: np.ndarray, path: Path, to_field: float, width: float,
+                     key: str, mapping: str) -> None:
+    """Refuse, with a ConfigError naming `path` and the check, velocities U, V (nt, ny, nx) [m/s]
+    at `times` (nt,) that a mission cannot use (NaN: missing):
+
+    * fewer than MIN_DATA_FRACTION of the cells holding a velocity at some time;
+    * a speed above MAX_SPEED;
+    * a speed above `width` [field m] a step once multiplied by `to_field` [field m a step per
+      m/s]; `key` and `mapping` name the keys that set `to_field`.
+
+    Interpolation in space and time takes convex combinations of these nodes, so the bounds hold
+    wherever the current is evaluated.
+    """
+    ok = ~(np.isnan(U) | np.isnan(V))
+    counts = ok.reshape(ok.shape[0], -1).sum(axis=1)
+    k = int(np.argmin(counts))
+    cells = U[0].size
+    if counts[k] < MIN_DATA_FRACTION * cells:
+        raise ConfigError("path", message=f"{path}: only {counts[k]} of the {cells} grid cells around the mission's box hold a "
+                                          f"velocity at {_iso(times[k])} (the others NaN or _FillValue); at least "
+                                          f"{MIN_DATA_FRACTION:.0%} must, at every time of the mission")
+    speed = np.hypot(np.where(ok, U, 0.0), np.where(ok, V, 0.0))
+    top = float(speed.max())
+    if not top <= MAX_SPEED:
+        n = int(np.count_nonzero(~(speed <= MAX_SPEED)))
+        raise ConfigError("path", message=f"{path}: speeds up to {top:.3g} m/s ({n} values around the mission's box), above "
+                                          f"the {MAX_SPEED:g} m/s of the fastest ocean currents: a fill value without a "
+                                          f"_FillValue attribute, or a wrong unit?")
+    if top * to_field > width:
+        raise ConfigError(key, message=f"{path}: its top speed, {top:.3g} m/s, is {top * to_field:.3g} field m a step with "
+                                       f"{mapping}: more than the field's width ({width:g} m) a step")
 
 
 @dataclass(frozen=True)
 class FileCurrent:
     """v(t, x) [field metres per step] from u, v [m/s] in a NetCDF file (module docstring)."""
 
-    path: str = "pkg:netcdf_example/truth.nc"
+    path: str = "pkg:netcdf_example/truth.nc"  # relative: to the folder the command is run in
     u: str = "u"  # variable names; CF standard names and common product names are recognised too
     v: str = "v"
     centre: tuple[float, float] = (0.0, 0.0)  # (lon, lat) [deg], or (x, y) [m] for an x/y file
@@ -105,48 +269,40 @@ class FileCurrent:
     def __post_init__(self) -> None:
         check(all(finite(c) for c in self.centre), "centre", self.centre, "two finite numbers")
         if self.box_size is not None:
-            positive("box_size", self.box_size)
+            lo, hi = BOX_SIZE_RANGE
+            check(finite(self.box_size) and lo <= self.box_size <= hi, "box_size", self.box_size,
+                  f"null or a width of water in [{lo:g}, {hi:g}] m")
         positive("seconds_per_step", self.seconds_per_step)
         lo, hi = self.domain
         check(finite(lo) and finite(hi) and lo < hi, "domain", self.domain, "[lo, hi] with lo < hi")
         check(self.steps >= 1, "steps", self.steps, "an integer >= 1")
-        key = (self.path, self.u, self.v, tuple(self.centre), self.box_size, self.start, self.seconds_per_step,
+        path = resolve_path(self.path)
+        key = (str(path), self.u, self.v, tuple(self.centre), self.box_size, self.start, self.seconds_per_step,
                tuple(self.domain), self.steps, self.depth_index)
         if key not in _CACHE:
-            _CACHE[key] = self._load()
+            _CACHE[key] = self._load(path)
         object.__setattr__(self, "_data", _CACHE[key])
 
     # ------------------------------------------------------------------------------------------
-    def _load(self) -> dict:
-        path = resolve_path(self.path)
+    def _load(self, path: Path) -> dict:
         ds = _open(path, "path")
         try:
-            u = _find_var(ds, self.u, U_NAMES, U_STANDARD, "u")
-            v = _find_var(ds, self.v, V_NAMES, V_STANDARD, "v")
-            factor = []
-            for var, name in ((u, "u"), (v, "v")):
-                units = str(var.attrs.get("units", "")).strip()
-                if units not in VELOCITY_UNITS:
-                    raise ConfigError(name, message=f"variable {var.name!r} has units {units!r}, not a velocity "
-                                                    f"(allowed: m s-1, m/s, cm s-1, ...)")
-                factor.append(VELOCITY_UNITS[units])
-            tdim = _coord(ds, u, ("time", "t"), "path")
-            xdim = _coord(ds, u, ("lon", "longitude", "x", "xi_rho", "nav_lon"), "path")
-            ydim = _coord(ds, u, ("lat", "latitude", "y", "eta_rho", "nav_lat"), "path")
-            geographic = xdim.lower() in ("lon", "longitude", "nav_lon") or ds[xdim].attrs.get("units", "").startswith("degree")
-            others = [d for d in u.dims if d not in (tdim, xdim, ydim)]
-            sel = {d: min(self.depth_index, ds.sizes[d] - 1) for d in others}
-            ua = u.isel(sel).transpose(tdim, ydim, xdim)
-            va = v.isel(sel).transpose(tdim, ydim, xdim)
-            times = ds[tdim].values
-            xs = np.asarray(ds[xdim].values, dtype=float)
-            ys = np.asarray(ds[ydim].values, dtype=float)
-            for arr, name in ((xs, xdim), (ys, ydim)):
-                if arr.size < 2 or not np.all(np.diff(arr) > 0):
-                    raise ConfigError("path", message=f"coordinate {name!r} of {path} is not increasing")
-            t_sec = self._seconds(times, path)
-            if t_sec.size < 1 or (t_sec.size > 1 and not np.all(np.diff(t_sec) > 0)):
-                raise ConfigError("path", message=f"the time axis {tdim!r} of {path} is not increasing")
+            uvar = _find_var(ds, self.u, U_NAMES, U_STANDARD, "u", path)
+            vvar = _find_var(ds, self.v, V_NAMES, V_STANDARD, "v", path)
+            if uvar.name == vvar.name:
+                raise ConfigError("v", self.v, f"another variable than u's ({uvar.name!r}) of {path}: u and v are the two components")
+            u = _component(ds, uvar, "u", self.depth_index, path)
+            v = _component(ds, vvar, "v", self.depth_index, path)
+            if not np.array_equal(u.times, v.times):
+                raise ConfigError("path", message=f"{path}: u and v have different time axes")
+            if u.geographic != v.geographic:
+                raise ConfigError("path", message=f"{path}: one of u and v is on longitude/latitude, the other on x/y")
+            times, geographic = u.times, u.geographic
+            xs = _common_axis(u.xs, v.xs, "x", path)
+            ys = _common_axis(u.ys, v.ys, "y", path)
+            t_sec = self._seconds(times, u.dims[0], ds, path)
+            if t_sec.size > 1 and not np.all(np.diff(t_sec) > 0):
+                raise ConfigError("path", message=f"the time axis {u.dims[0]!r} of {path} is not increasing")
             # box in the file's coordinates
             lo, hi = self.domain
             width = hi - lo
@@ -163,55 +319,83 @@ class FileCurrent:
             fx, fy = 0.5 * (lo + hi), 0.5 * (lo + hi)
             gx, gy = gx + fx, gy + fy  # field coordinates of the file's grid
             if gx[0] > lo or gx[-1] < hi or gy[0] > lo or gy[-1] < hi:
-                raise ConfigError("centre", list(self.centre), f"a box of {size:g} m that the file's grid covers "
-                                  f"({'lon' if geographic else 'x'} {xs[0]:g}..{xs[-1]:g}, {'lat' if geographic else 'y'} {ys[0]:g}..{ys[-1]:g})")
-            t0 = self._start_seconds(times, t_sec, path)
+                self._refuse_box(xs, ys, mx, my, size, geographic, path)
+            t0 = self._start_seconds(times, path)
             t_end = t0 + self.steps * self.seconds_per_step
-            if t0 < t_sec[0] - 1e-6 or t_end > t_sec[-1] + 1e-6:
-                raise ConfigError("start", self.start, f"a time whose {self.steps} steps of {self.seconds_per_step:g} s "
-                                  f"lie within the file's time axis ({times[0]} to {times[-1]})")
+            self._check_span(times, t_sec, t0, t_end, path)
             # the part of the grid the mission needs (one cell of margin), over the mission's time span
             ix = slice(max(int(np.searchsorted(gx, lo)) - 2, 0), min(int(np.searchsorted(gx, hi)) + 2, gx.size))
             iy = slice(max(int(np.searchsorted(gy, lo)) - 2, 0), min(int(np.searchsorted(gy, hi)) + 2, gy.size))
             k0 = max(int(np.searchsorted(t_sec, t0, side="right")) - 1, 0)
             k1 = min(int(np.searchsorted(t_sec, t_end, side="left")) + 1, t_sec.size)
-            U = np.asarray(ua.isel({tdim: slice(k0, k1), ydim: iy, xdim: ix}).values, dtype=float) * factor[0]
-            V = np.asarray(va.isel({tdim: slice(k0, k1), ydim: iy, xdim: ix}).values, dtype=float) * factor[1]
+            U = _sample(u, slice(k0, k1), xs[ix], ys[iy])
+            V = _sample(v, slice(k0, k1), xs[ix], ys[iy])
         finally:
             ds.close()
-        masked = ~(np.isfinite(U) & np.isfinite(V))
+        to_field = self.seconds_per_step / scale  # m/s -> field metres per step
+        mapping = (f"box_size={self.box_size:g} m, seconds_per_step={self.seconds_per_step:g} s" if self.box_size is not None
+                   else f"seconds_per_step={self.seconds_per_step:g} s, box_size=null (the field's {width:g} m)")
+        check_velocities(U, V, times[k0:k1], path, to_field, width, "box_size" if self.box_size is not None else "seconds_per_step",
+                         mapping)
+        masked = np.isnan(U) | np.isnan(V)
         cells = masked.any(axis=0)  # land, or missing at some time of the mission
         if cells.any():
             log.warning("%s: %d of the %d grid cells around the mission's box are land or missing; their velocity counts as 0",
                         path.name, int(cells.sum()), cells.size)
         U = np.where(masked, 0.0, U)
         V = np.where(masked, 0.0, V)
-        to_field = self.seconds_per_step / scale  # m/s -> field metres per step
-        return dict(gx=gx[ix], gy=gy[iy], t=t_sec[k0:k1] - t0, U=U * to_field, V=V * to_field, masked=int(cells.sum()))
+        return dict(gx=gx[ix], gy=gy[iy], t=t_sec[k0:k1] - t0, U=U * to_field, V=V * to_field, masked=int(cells.sum()),
+                    start=times[0] + np.timedelta64(int(round(t0 * 1e9)), "ns"))
 
     @staticmethod
-    def _seconds(times: np.ndarray, path: Path) -> np.ndarray:
+    def _seconds(times: np.ndarray, tdim: str, ds, path: Path) -> np.ndarray:
+        """The file's times [s] from its first; the axis must hold dates (a number of hours, with
+        no date, is not read as anything)."""
         if np.issubdtype(times.dtype, np.datetime64):
             return (times - times[0]).astype("timedelta64[ns]").astype(np.int64) / 1e9
-        if np.issubdtype(times.dtype, np.number):
-            return np.asarray(times, dtype=float) - float(times[0])  # undecoded: assume seconds
-        raise ConfigError("path", message=f"the time axis of {path} is neither a datetime nor a number")
+        t = ds[tdim]
+        units = t.attrs.get("units", t.encoding.get("units"))
+        calendar = t.attrs.get("calendar", t.encoding.get("calendar"))
+        what = f"calendar {calendar!r}, units {units!r}" if times.dtype == object else f"units {units!r}"
+        raise ConfigError("path", message=f"{path}: the time axis {tdim!r} is not dates in the standard calendar ({what}); "
+                                          "give it CF units '<unit> since <date>', e.g. 'hours since 2026-01-01'")
 
-    def _start_seconds(self, times: np.ndarray, t_sec: np.ndarray, path: Path) -> float:
+    def _start_seconds(self, times: np.ndarray, path: Path) -> float:
         if self.start is None:
             return 0.0
-        if not np.issubdtype(times.dtype, np.datetime64):
-            raise ConfigError("start", self.start, f"null: the time axis of {path} has no dates")
         try:
             t = np.datetime64(self.start, "ns")
         except ValueError:
             raise ConfigError("start", self.start, "an ISO time such as 2026-06-01T12:00") from None
         return float((t - times[0]).astype("timedelta64[ns]").astype(np.int64)) / 1e9
 
+    def _check_span(self, times: np.ndarray, t_sec: np.ndarray, t0: float, t_end: float, path: Path) -> None:
+        """The mission's steps lie within the file's time axis: `start` in it, then the steps."""
+        span = f"{_iso(times[0])} to {_iso(times[-1])}"
+        if t0 < t_sec[0] - 1e-6 or t0 > t_sec[-1] + 1e-6:
+            raise ConfigError("start", self.start, f"a time within the time axis of {path} ({span})")
+        if t_end > t_sec[-1] + 1e-6:
+            fit = int((t_sec[-1] - t0 + 1e-6) // self.seconds_per_step)
+            begin = _iso(times[0] + np.timedelta64(int(round(t0 * 1e9)), "ns"))
+            raise ConfigError("", message=f"mission.steps={self.steps}: {self.steps} steps of {self.seconds_per_step:g} s from "
+                                          f"{begin} run past the last time of {path} ({span}); at most {fit} from this start")
+
+    def _refuse_box(self, xs, ys, mx: float, my: float, size: float, geographic: bool, path: Path) -> None:
+        extent = min((xs[-1] - xs[0]) * abs(mx), (ys[-1] - ys[0]) * my)  # [m] of water the grid spans
+        grid = (f"{'lon' if geographic else 'x'} {xs[0]:g}..{xs[-1]:g}, {'lat' if geographic else 'y'} {ys[0]:g}..{ys[-1]:g}")
+        if size > extent:
+            raise ConfigError("box_size", self.box_size, f"a box of at most the {extent:.4g} m the grid of {path} spans ({grid})")
+        raise ConfigError("centre", list(self.centre), f"a box of {size:g} m that the file's grid covers ({grid}, {path})")
+
     # ------------------------------------------------------------------------------------------
     @property
     def masked_cells(self) -> int:
         return self._data["masked"]
+
+    @property
+    def start_time(self) -> np.datetime64:
+        """The instant of step 0."""
+        return self._data["start"]
 
     def __call__(self, t: int, xy: np.ndarray) -> np.ndarray:
         d = self._data
