@@ -232,7 +232,10 @@ def run_job(dcfg) -> float:
     multirun = hc.mode == RunMode.MULTIRUN
     try:
         cfg = to_config(dcfg)
-    except ConfigError as e:
+    except ConfigError as e:  # what changed since the pre-run check (a file removed, say)
+        if multirun:  # a failed job: the sweep goes on and counts it at the end
+            print(f"stmcts: error: job {hc.job.num} ({' '.join(hc.overrides.task)}): {e}", file=sys.stderr)
+            return float("nan")
         print(f"stmcts: error: {e}", file=sys.stderr)
         raise SystemExit(2)
     progress = cfg.output.progress
