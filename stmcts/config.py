@@ -281,6 +281,15 @@ def validate(cfg: Config) -> None:
     build_forecast_base(cfg, truth)
     build_field(cfg)
     planner = build_planner(cfg)
+    from stmcts.planners.tree import TreePlanner
+
+    if isinstance(planner, TreePlanner):  # how deep it may look with these primitives
+        from stmcts.mission import make_library
+
+        try:
+            planner.check_path(int(make_library(cfg).counts.max()))
+        except ConfigError as e:
+            raise e.under("planner") from None
     model = build_model(cfg)
     window = type(model).__module__ == "stmcts.models.window"
     if cfg.gp.optimize and not window:

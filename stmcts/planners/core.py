@@ -19,6 +19,11 @@ Layout of the tree (node 0 is the root, one node per iteration):
   Hbuf[i, :m_i, :q + a_i] (q data rows' columns, :func:`_extend_block`) and its points Xbuf[i, :m_i]; the full conditioning is read by
   walking up the tree.
 
+The phases: :func:`_new_tree` and :func:`_root`, then :func:`_iterate` chunk by chunk, then
+:func:`_final_action`. :func:`search_core` is a generator that yields between the chunks, so a
+decision of any length gives control back to Python (where a signal lands) every tenth of a
+second or so, and keeps its tree in between.
+
 The compile takes about 9 s once, on two cores (:func:`warm_up`; the comment above ``_jit`` says
 what it cost before), and is cached on disk (Numba's ``cache=True``); later imports load it in
 under a second.
@@ -583,16 +588,19 @@ def _scaled_means(kids, nk, returns, visits, D, lo_d, span, out):
 
 
 @_inline
-def _rollout(rng, node, rd, D, G, N, tree, lib, data, hot, work):
+def _rollout(rng, node, rd, D, G, N, path, lib, data, hot, scratch):
     """`rd` random valid primitives from node, their rewards added into G (PathProblem.rollout,
-    the same draws); returns whether a point fell outside the anchors' box."""
-    poses, parent, cnode, m_of, Hbuf, Xbuf = tree
+    the same draws); returns whether a point fell outside the anchors' box, and the rollout's
+    work (:func:`_work`)."""
+    poses, parent, cnode, m_of, Hbuf, Xbuf = path
     local, counts, ends, lo, hi, reach, def_box, box = lib
     LD, Pd, axes, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale = data
     table, tlo, tspacing, tn, wtable, weighted = hot
-    valid, acts, place_scratch, X2, chain, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose = work
+    valid, acts, place_scratch, X2, chain, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose = scratch
     q = LD.shape[0]
+    nD = Pd.shape[0]
     outside = False
+    spent = 0.0
     cur = N  # scratch slot for the rollout's states
     for i in range(3):
         poses[cur, i] = poses[node, i]
@@ -616,6 +624,7 @@ def _rollout(rng, node, rd, D, G, N, tree, lib, data, hot, work):
                     outside = True
         nc = _chain(state_cond, parent, cnode, chain)
         npath = _project(chain, nc, m_of, Hbuf, Xbuf, LD, Pd, axes, X2, m, inv2l2, sf2, Pp, Kp, VD, VA)
+        spent += _work(m, q, nD, npath)
         after_b = j > 0 and j + 1 == rd and condition_on_path  # the last step: after b, by one Schur complement
         _posterior_block(blocks, a, m, VD, q, VA, npath, S)
         if after_b:
@@ -671,23 +680,22 @@ def _rollout(rng, node, rd, D, G, N, tree, lib, data, hot, work):
             state_cond = nxt
             cur = nxt
             b, mb = a, m
-    return outside
+    return outside, spent
 
 
-@_entry
-def search_core(
-    rng, pose0, iterations, rollout_depth, selection, final, exploration, horizon, tol, floor,
-    local, counts, ends, reach, lo, hi, box,
-    LD, Pd, axes, blocks, pairs, noise, out_scale, inv2l2, sf2, condition_on_path,
-    table, tlo, tspacing, tn, wtable, weighted, D,
-):
-    """One decision; returns (action, front_size, nodes, max_depth, child means (K, D), visits
-    (K,), edge rewards (K, D), outside) where outside flags a point beyond the anchors' box
-    (the caller then searches again without compression). horizon ≤ 0: the sum backup."""
-    K = counts.shape[0]
-    M = local.shape[1]
+@_inline
+def _work(m, q, nD, npath):
+    """The multiply-adds, to within a small factor, of evaluating one primitive of m points given
+    q data rows (nD data points) and npath points of its path (:func:`_project`,
+    :func:`_posterior_block`, :func:`_extend_block`): what bounds a chunk of the search."""
+    return float(m) * (float(q) * nD + (float(q) + npath) * (npath + m))
+
+
+@_jit
+def _new_tree(iterations, rollout_depth, horizon, K, M, q, D):
+    """The tree's arrays (node 0 the root; the module docstring), the widenable conditioning
+    blocks Hbuf, and the work arrays of one decision."""
     N = iterations + 1
-    q = LD.shape[0]
     dmax = iterations + 1 + rollout_depth if horizon <= 0 else horizon
     rmax = rollout_depth if rollout_depth > horizon else horizon  # the longest rollout
     rmax = rmax if rmax > 1 else 1
@@ -712,43 +720,48 @@ def search_core(
     lo_d = _table(dmax + 2, D, np.inf)
     hi_d = _table(dmax + 2, D, -np.inf)
     edges = _ints(dmax + 2, ZERO)
-    # work arrays
-    valid = _flags(K)
-    acts = _ints(K, ZERO)
-    place_scratch = _table(M, np.int64(2), 0.0)
-    X = _table(M, np.int64(2), 0.0)
-    X2 = _table(M, np.int64(2), 0.0)
-    Pp = _table(amax, np.int64(2), 0.0)
-    Kp = _table(amax, M, 0.0)
-    VD = _table(q, M, 0.0)
-    VA = _table(amax, M, 0.0)
-    VDb = _table(q, M, 0.0)
-    VAb = _table(amax, M, 0.0)
-    Bb = _table(M, M, 0.0)
-    S = _table(M, M, 0.0)
-    B = _table(M, M, 0.0)
-    Lw = _table(M, M, 0.0)
-    Xw = _table(M, M, 0.0)
-    Ls = _table(M, M, 0.0)
-    Lsi = _table(M, M, 0.0)
-    C = _table(M, M, 0.0)
-    chain = _ints(dmax + rmax + 4, ZERO)
-    G = _floats(D)
-    keep = _ints(K, ZERO)
-    U = _table(K, D, 0.0)
-    Us = _table(K, D, 0.0)
-    u1 = _floats(K)
-    lo_tmp = _floats(D)
-    span_tmp = _floats(D)
-    next_pose = _floats(np.int64(3))
-    outside = False
+    tree = (parent, depth, visits, action, cnode, m_of, returns, edge, kids, nkids, untried, nuntried, has_valid,
+            poses, Xbuf, lo_d, hi_d, edges)
+    work = (
+        _flags(K),  # valid
+        _ints(K, ZERO),  # acts
+        _table(M, np.int64(2), 0.0),  # place_scratch
+        _table(M, np.int64(2), 0.0),  # X
+        _table(M, np.int64(2), 0.0),  # X2
+        _table(amax, np.int64(2), 0.0),  # Pp
+        _table(amax, M, 0.0),  # Kp
+        _table(q, M, 0.0),  # VD
+        _table(amax, M, 0.0),  # VA
+        _table(q, M, 0.0),  # VDb
+        _table(amax, M, 0.0),  # VAb
+        _table(M, M, 0.0),  # Bb
+        _table(M, M, 0.0),  # S
+        _table(M, M, 0.0),  # B
+        _table(M, M, 0.0),  # Lw
+        _table(M, M, 0.0),  # Xw
+        _table(M, M, 0.0),  # Ls
+        _table(M, M, 0.0),  # Lsi
+        _table(M, M, 0.0),  # C
+        _ints(dmax + rmax + 4, ZERO),  # chain
+        _floats(D),  # G
+        _ints(K, ZERO),  # keep
+        _table(K, D, 0.0),  # U
+        _table(K, D, 0.0),  # Us
+        _floats(K),  # u1
+        _floats(D),  # lo_tmp
+        _floats(D),  # span_tmp
+        _floats(np.int64(3)),  # next_pose
+    )
+    return tree, Hbuf, work
 
-    def_box = box[2] > 0.0
-    lib = (local, counts, ends, lo, hi, reach, def_box, box)  # what the rollout takes, in four tuples
-    data = (LD, Pd, axes, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale)
-    hot = (table, tlo, tspacing, tn, wtable, weighted)
 
-    # root
+@_jit
+def _root(rng, pose0, horizon, lib, tree, work):
+    """Node 0 at pose0, its valid primitives shuffled as rng.permutation shuffles them."""
+    local, counts, ends, lo, hi, reach, def_box, box = lib
+    parent, depth, visits, action, cnode, m_of, returns, edge, kids, nkids, untried, nuntried, has_valid, \
+        poses, Xbuf, lo_d, hi_d, edges = tree
+    valid, acts, place_scratch = work[0], work[1], work[2]
     for i in range(3):
         poses[0, i] = pose0[i]
     _valid(local, counts, pose0, lo, hi, reach, valid, place_scratch)
@@ -759,11 +772,36 @@ def search_core(
         nuntried[0] = na
         for t in range(na):
             untried[0, t] = acts[t]
-    n_nodes = np.int64(1)
-    done = 0
-    max_depth = 0
 
-    while done < iterations:
+
+@_jit
+def _iterate(rng, settings, lib, data, hot, tree, Hbuf, work, counters, chunk, chunk_work):
+    """Iterations of the search (selection, expansion, simulation, backpropagation) until all
+    are done, or `chunk` of them, or once they have done `chunk_work` (:func:`_work`).
+    counters = [iterations done, nodes, max depth, outside] is read and left updated; returns
+    Hbuf (widened if the tree went deeper)."""
+    iterations, rollout_depth, selection, final, exploration, horizon, tol, floor, D = settings
+    local, counts, ends, lo, hi, reach, def_box, box = lib
+    LD, Pd, axes, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale = data
+    table, tlo, tspacing, tn, wtable, weighted = hot
+    parent, depth, visits, action, cnode, m_of, returns, edge, kids, nkids, untried, nuntried, has_valid, \
+        poses, Xbuf, lo_d, hi_d, edges = tree
+    valid, acts, place_scratch, X, X2, Pp, Kp, VD, VA, VDb, VAb, Bb, S, B, Lw, Xw, Ls, Lsi, C, chain, G, keep, \
+        U, Us, u1, lo_tmp, span_tmp, next_pose = work
+    M = local.shape[1]
+    N = iterations + 1
+    q = LD.shape[0]
+    nD = Pd.shape[0]
+    rmax = rollout_depth if rollout_depth > horizon else horizon  # the longest rollout
+    rmax = rmax if rmax > 1 else 1
+    done = counters[0]
+    n_nodes = counters[1]
+    max_depth = counters[2]
+    outside = counters[3] != 0
+    stop = done + chunk if done + chunk < iterations else iterations
+    spent = 0.0
+
+    while done < stop and spent < chunk_work:
         # 1. selection
         node = 0
         while nuntried[node] == 0 and has_valid[node]:
@@ -806,6 +844,7 @@ def search_core(
                         outside = True
             nc = _chain(node, parent, cnode, chain)
             npath = _project(chain, nc, m_of, Hbuf, Xbuf, LD, Pd, axes, X, m, inv2l2, sf2, Pp, Kp, VD, VA)
+            spent += _work(m, q, nD, npath)
             _posterior_block(blocks, a, m, VD, q, VA, npath, S)
             if weighted:
                 arv = _interest_arv(S, m, noise, out_scale, Lw, Xw, wtable, tlo, tspacing, tn, X)
@@ -859,9 +898,11 @@ def search_core(
         for i in range(D):
             G[i] = 0.0
         if rd > 0:
-            work = (valid, acts, place_scratch, X2, chain, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose)
-            tree = (poses, parent, cnode, m_of, Hbuf, Xbuf)
-            if _rollout(rng, node, rd, D, G, N, tree, lib, data, hot, work):
+            scratch = (valid, acts, place_scratch, X2, chain, Pp, Kp, VD, VA, VDb, VAb, Bb, S, Lw, Xw, C, Ls, Lsi, B, next_pose)
+            path = (poses, parent, cnode, m_of, Hbuf, Xbuf)
+            out_of_box, rollout_work = _rollout(rng, node, rd, D, G, N, path, lib, data, hot, scratch)
+            spent += rollout_work
+            if out_of_box:
                 outside = True
         # 4. backpropagation
         nedges = rd
@@ -884,20 +925,41 @@ def search_core(
             u = parent[u]
         visits[0] += 1
         done += 1
+    counters[0] = done
+    counters[1] = n_nodes
+    counters[2] = max_depth
+    counters[3] = 1 if outside else 0
+    return Hbuf
 
-    # final action
+
+@_jit
+def _final_action(rng, settings, tree, work, counters, result, child_means, child_visits, child_rewards):
+    """The root children's statistics into child_means (K, D), child_visits (K,) and
+    child_rewards (K, D), and result = (action, front_size, nodes, max_depth, outside)."""
+    iterations, rollout_depth, selection, final, exploration, horizon, tol, floor, D = settings
+    parent, depth, visits, action, cnode, m_of, returns, edge, kids, nkids, untried, nuntried, has_valid, \
+        poses, Xbuf, lo_d, hi_d, edges = tree
+    keep, U, Us, u1, lo_tmp, span_tmp = work[21], work[22], work[23], work[24], work[25], work[26]
+    K = child_visits.shape[0]
     nk = nkids[0]
-    child_means = _table(K, D, NAN)
-    child_visits = _ints(K, ZERO)
-    child_rewards = _table(K, D, NAN)
+    for k in range(K):
+        child_visits[k] = 0
+        for i in range(D):
+            child_means[k, i] = NAN
+            child_rewards[k, i] = NAN
     for t in range(nk):
         c = kids[0, t]
         child_visits[action[c]] = visits[c]
         for i in range(D):
             child_means[action[c], i] = returns[c, i] / visits[c]
             child_rewards[action[c], i] = edge[c, i]
+    result[0] = -1
+    result[1] = 0
+    result[2] = counters[1]
+    result[3] = counters[2]
+    result[4] = counters[3]
     if nk == 0:
-        return -1, 0, n_nodes, max_depth, child_means, child_visits, child_rewards, outside
+        return
     any_floor = False
     for i in range(D):
         if floor[i] != 0.0:
@@ -952,7 +1014,41 @@ def search_core(
                 u1[t] = s
             nb = _top(u1, nk, tol, keep)
     pick = keep[_draw(rng, nb)]
-    return action[kids[0, pick]], nf, n_nodes, max_depth, child_means, child_visits, child_rewards, outside
+    result[0] = action[kids[0, pick]]
+    result[1] = nf
+
+
+@_entry
+def search_core(
+    rng, pose0, iterations, rollout_depth, selection, final, exploration, horizon, tol, floor,
+    local, counts, ends, reach, lo, hi, box,
+    LD, Pd, axes, blocks, pairs, noise, out_scale, inv2l2, sf2, condition_on_path,
+    table, tlo, tspacing, tn, wtable, weighted, D,
+    chunk, chunk_work, result, child_means, child_visits, child_rewards,
+):
+    """One decision, as a generator that yields the iterations done after each chunk of them
+    (:func:`_iterate`: at most `chunk`, and fewer once they have done `chunk_work`), so that the
+    caller, Python, has control back between chunks (a signal's handler runs there); where the
+    search is cut changes nothing. At the end it writes result = (action, front_size, nodes,
+    max_depth, outside), where outside flags a point beyond the anchors' box (the caller then
+    searches again without compression), and the root children's means (K, D), visits (K,) and
+    edge rewards (K, D) into the arrays given. horizon ≤ 0: the sum backup."""
+    K = counts.shape[0]
+    M = local.shape[1]
+    tree, Hbuf, work = _new_tree(iterations, rollout_depth, horizon, K, M, LD.shape[0], D)
+    lib = (local, counts, ends, lo, hi, reach, box[2] > 0.0, box)  # what the phases take, in tuples
+    data = (LD, Pd, axes, inv2l2, sf2, condition_on_path, blocks, pairs, noise, out_scale)
+    hot = (table, tlo, tspacing, tn, wtable, weighted)
+    settings = (iterations, rollout_depth, selection, final, exploration, horizon, tol, floor, D)
+    _root(rng, pose0, horizon, lib, tree, work)
+    counters = _ints(np.int64(4), ZERO)  # iterations done, nodes, max depth, outside
+    counters[1] = 1
+    while True:
+        Hbuf = _iterate(rng, settings, lib, data, hot, tree, Hbuf, work, counters, chunk, chunk_work)
+        if counters[0] >= iterations:
+            break
+        yield counters[0]
+    _final_action(rng, settings, tree, work, counters, result, child_means, child_visits, child_rewards)
 
 
 @_jit
@@ -1078,6 +1174,15 @@ def median_shift_splat(field, velocity, spacing, med, out):
 # ---------------------------------------------------------------------------------------------
 
 
+#: The compiled search comes back to Python, where a signal's handler runs, after this many
+#: iterations, or sooner once they have done CHUNK_WORK multiply-adds (:func:`_work`; about 0.1 s):
+#: a decision of the paper's 200 iterations runs in one piece, a longer one in pieces of about
+#: 15 ms, a deep one in pieces of one iteration, 0.2 s at the deepest allowed
+#: (stmcts.planners.tree.MAX_PATH_SAMPLES). Where the search is cut changes nothing: the tree, the
+#: draws and the decision are the same (tests/test_hostile_plugins.py).
+CHUNK_ITERATIONS = 256
+CHUNK_WORK = 1e8
+
 MAX_TREE_BYTES = 4 * 1024**3  # what the core may reserve for one decision's tree at first (np.empty: only
 # the pages a tree touches become memory); past it the Python search takes over
 
@@ -1099,7 +1204,8 @@ def tree_bytes(problem, params) -> int:
 
 def supports(problem, params) -> bool:
     """Whether the compiled core runs this search: a PathProblem with its own selection rule
-    (UCB1 on [ARV], Pareto-UCB on [hotspot, ARV]), no time budget (the core has no clock) and a
+    (UCB1 on [ARV], Pareto-UCB on [hotspot, ARV]), no time budget (the core has no clock: the
+    reference search checks it every iteration) and a
     tree whose first reservation fits in MAX_TREE_BYTES (:func:`tree_bytes`: about 450,000
     iterations with the default primitives and window)."""
     from stmcts.planners.problem import PathProblem
@@ -1115,7 +1221,9 @@ def supports(problem, params) -> bool:
 
 def search(problem, pose, params, rng):
     """:func:`stmcts.planners.search.search` for a PathProblem (see :func:`supports`), compiled.
-    Raises OutsideAnchors as the reference does when the tree leaves the compressed data's box."""
+    Raises OutsideAnchors as the reference does when the tree leaves the compressed data's box.
+    The search runs in chunks (CHUNK_ITERATIONS, CHUNK_WORK) with Python in between, so that
+    SIGINT and SIGTERM land within one chunk."""
     from stmcts.planners.search import Backup, FinalRule, SearchResult, Selection
     from stmcts.rewards import OutsideAnchors
 
@@ -1140,8 +1248,11 @@ def search(problem, pose, params, rng):
     horizon = params.horizon_edges() if params.backup is Backup.horizon else -1  # -1: the sum backup
     final = {FinalRule.pareto_front: FINAL_FRONT, FinalRule.most_visited: FINAL_MOST_VISITED,
              FinalRule.best_mean: FINAL_BEST_MEAN}[params.final]
+    K = lib.size
+    result = np.zeros(5, dtype=np.int64)
+    means, visits, rewards = np.empty((K, D)), np.empty(K, dtype=np.int64), np.empty((K, D))
     with _compiling():
-        out = search_core(
+        chunks = search_core(
             rng, np.asarray(pose, dtype=float), int(params.iterations), int(params.rollout_depth),
             UCB1 if params.selection is Selection.ucb1 else PARETO_UCB, final, float(params.exploration), int(horizon),
             float(params.tie_tolerance), floor,
@@ -1150,8 +1261,11 @@ def search(problem, pose, params, rng):
             np.ascontiguousarray(root.LD), np.ascontiguousarray(root.P), info.axes, info.blocks, info.pairs, float(info.noise_var),
             float(info.out_scale), 0.5 / (info.lengthscale * info.lengthscale), float(info.signal_var),
             bool(problem.condition_on_path), table, tlo, tsp, tn, wtable, bool(weighted), D,
+            CHUNK_ITERATIONS, CHUNK_WORK, result, means, visits, rewards,
         )
-    action, front_size, nodes, max_depth, means, visits, rewards, outside = out
+        for _ in chunks:  # Python between chunks: a SIGINT or SIGTERM is raised here
+            pass
+    action, front_size, nodes, max_depth, outside = result.tolist()
     if outside:
         raise OutsideAnchors("the tree left the anchors' box")
     return SearchResult(int(action), int(front_size), int(params.iterations), int(nodes), int(max_depth), means, visits, rewards)

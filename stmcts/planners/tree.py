@@ -18,6 +18,12 @@ from stmcts.rewards import AnchorProducts, OutsideAnchors, PathInformation, anch
 from stmcts.world.grid import Bilinear
 
 MAX_HORIZON = 1000  # edges
+#: Sample points on the deepest path a search evaluates, (1 + rollout_depth) primitives or
+#: `horizon` of them: each step of a rollout conditions on the path so far, so one iteration
+#: costs about the cube of this. 1,000 is an iteration of about 0.1 s (rollout_depth=100, 707
+#: points with the default primitives: 0.07 s here), the longest stretch in which the compiled
+#: search does not come back to Python, where a signal lands (stmcts.planners.core.CHUNK_WORK).
+MAX_PATH_SAMPLES = 1_000
 MAX_ITERATIONS = 1_000_000  # per decision: about 4 minutes of the Python search, which budgets this big use
 log = logging.getLogger("stmcts")
 _COMPILED: list = []  # [the compiled search, or None if it cannot be had]
@@ -54,10 +60,13 @@ class TreePlanner:
     :meth:`hotspot_field` (none: [ARV]; a field f: [mean of f over the path, ARV]).
 
     iterations: the budget per decision (200, the paper's).
-    rollout_depth: random primitives after each expansion (2, the paper's).
+    rollout_depth: random primitives after each expansion (2, the paper's). An iteration costs
+        about the cube of its deepest path's samples (:data:`MAX_PATH_SAMPLES`, :meth:`check_path`):
+        0.2 s at the deepest allowed, 141 with the default primitives.
     final: the final-action rule.
     arv_condition_on_path: condition each edge's ARV on the sample points above it.
-    time_budget_ms: also stop after this long (anytime); null: no limit.
+    time_budget_ms: also stop the iterations after this long (anytime; the decision's set-up is
+        not counted); null: no limit.
     backup: sum (the paper) or horizon (returns of equal length; :mod:`search`).
     horizon: edges from the root with backup=horizon; null: 1 + rollout_depth.
     tie_tolerance: values closer than this are ties, broken by the rng; 0: exact.
@@ -97,6 +106,21 @@ class TreePlanner:
         check(finite(t) and 0 <= t <= 0.01, "tie_tolerance", t, "a number in [0, 0.01]")
         if self.arv_compress_above is not None:
             check(self.arv_compress_above >= 1, "arv_compress_above", self.arv_compress_above, "null or an integer >= 1")
+
+    def check_path(self, samples: int) -> None:
+        """ConfigError unless the deepest path a search evaluates, its horizon or 1 +
+        rollout_depth primitives of up to `samples` points each, holds at most MAX_PATH_SAMPLES
+        (without conditioning on the path, the cost is linear in it: no bound)."""
+        if not self.arv_condition_on_path:
+            return
+        horizon = self.backup is Backup.horizon and self.horizon is not None
+        edges = self.horizon if horizon else 1 + self.rollout_depth
+        if edges * samples > MAX_PATH_SAMPLES:
+            key, value, most = ("horizon", self.horizon, MAX_PATH_SAMPLES // samples) if horizon else \
+                ("rollout_depth", self.rollout_depth, MAX_PATH_SAMPLES // samples - 1)
+            check(False, key, value, f"at most {most} with primitives of up to {samples} samples: a search's deepest "
+                  f"path would hold {edges * samples:,} sample points, each rollout step conditioned on those before "
+                  f"it (at most {MAX_PATH_SAMPLES:,}; one iteration costs the cube of it)")
 
     # ------------------------------------------------------------------------------------------
     def reset(self, ctx: PlannerContext) -> None:
