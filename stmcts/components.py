@@ -13,9 +13,11 @@ from __future__ import annotations
 import dataclasses
 import enum
 import importlib
+import inspect
 import math
 import types
 import typing
+from contextlib import contextmanager
 from typing import Any
 
 
@@ -137,6 +139,29 @@ def coerce(key: str, value: Any, tp: Any) -> Any:
 # ----------------------------------------------------------------------------------------------
 
 
+def failure(e: BaseException) -> str:
+    """One line for an exception raised by a part's code: its type and the first line of its
+    message (``SystemExit(0)`` for an attempt to end the process)."""
+    if isinstance(e, SystemExit):
+        return f"SystemExit({e.code!r})"
+    text = str(e).strip().splitlines()
+    return f"{type(e).__name__}: {text[0]}" if text else type(e).__name__
+
+
+@contextmanager
+def part_code(key: str, what: str):
+    """Around a call into a part's own code before the run (its import, its construction, a
+    look at its initial state): any exception it raises, or an attempt to end the process
+    (SystemExit), becomes a one-line ConfigError at `key` saying `what` failed. A ConfigError
+    of its own keeps its message, under `key`; an interruption (Ctrl-C) goes through."""
+    try:
+        yield
+    except ConfigError as e:
+        raise e.under(key) from None
+    except (Exception, SystemExit) as e:  # noqa: BLE001 - whatever the user's code raises
+        raise ConfigError(key, message=f"{what} failed ({failure(e)})") from None
+
+
 def import_target(target: str, key: str) -> type:
     """The class a `_target_` names; ConfigError if it cannot be imported."""
     if not isinstance(target, str) or "." not in target:
@@ -144,8 +169,8 @@ def import_target(target: str, key: str) -> type:
     module, _, name = target.rpartition(".")
     try:
         mod = importlib.import_module(module)
-    except Exception as e:  # noqa: BLE001 - any failure to import the user's module
-        raise ConfigError(key, message=f"cannot import module {module!r} for {target!r} ({type(e).__name__}: {e})") from None
+    except (Exception, SystemExit) as e:  # noqa: BLE001 - any failure to import the user's module, sys.exit() included
+        raise ConfigError(key, message=f"cannot import module {module!r} for {target!r} ({failure(e)})") from None
     obj = getattr(mod, name, None)
     if obj is None:
         raise ConfigError(key, message=f"module {module!r} has no {name!r}")
@@ -154,10 +179,32 @@ def import_target(target: str, key: str) -> type:
     return obj
 
 
+class _Empty(typing.Protocol):
+    pass
+
+
+_MACHINERY = set(vars(_Empty))  # what typing.Protocol itself puts in a protocol's namespace
+
+
+def protocol_methods(protocol: type) -> list[str]:
+    """The methods a protocol declares (``__call__`` included)."""
+    return sorted(n for n, v in vars(protocol).items() if inspect.isfunction(v) and n not in _MACHINERY)
+
+
 def missing_methods(obj: Any, protocol: type) -> list[str]:
-    """The methods `protocol` declares that `obj` (a class or an instance) lacks."""
-    names = [n for n, v in vars(protocol).items() if callable(v) and not n.startswith("_")]
-    return sorted(n for n in names if not callable(getattr(obj, n, None)))
+    """The methods `protocol` declares that `obj` (a class or an instance) lacks, or has as
+    an attribute that cannot be called. Looked up on the class, as Python looks up a special
+    method such as ``__call__`` (every class is itself callable, which says nothing about its
+    instances); an instance's own attribute counts for an ordinary method."""
+    cls = obj if isinstance(obj, type) else type(obj)
+    out = []
+    for name in protocol_methods(protocol):
+        attr = next((vars(c)[name] for c in cls.__mro__ if c is not object and name in vars(c)), None)
+        if attr is None and cls is not obj and not name.startswith("__"):
+            attr = getattr(obj, "__dict__", {}).get(name)
+        if not (callable(attr) or isinstance(attr, (staticmethod, classmethod))):
+            out.append(name)
+    return out
 
 
 def params_of(node: Any) -> tuple[str | None, dict[str, Any]]:
@@ -191,13 +238,8 @@ def build(node: Any, path: str, protocol: type, example: str) -> Any:
             raise ConfigError("", message=f"unknown key '{path}.{unknown[0]}'; allowed: {allowed}")
         hints = typing.get_type_hints(cls)
         params = {k: coerce(f"{path}.{k}", v, hints.get(k, Any)) for k, v in params.items()}
-    try:
-        obj = cls(**params)
-    except ConfigError as e:
-        raise e.under(path) from None
-    except TypeError as e:  # a non-dataclass part with another signature
-        raise ConfigError(path, message=f"cannot construct {target} ({e})") from None
-    return obj
+    with part_code(path, f"constructing {target}"):
+        return cls(**params)
 
 
 def to_node(obj: Any) -> dict[str, Any]:

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any, Optional
 
-from stmcts.components import ConfigError, build, check, finite, nonnegative, positive
+from stmcts.components import ConfigError, build, check, finite, nonnegative, part_code, positive
 from stmcts.world.forecast import ForecastError
 
 __all__ = ["Config", "ConfigError", "to_config", "validate"]
@@ -263,11 +263,14 @@ def build_forecast_base(cfg: Config, truth):
 
 
 def build_field(cfg: Config):
+    import numpy as np
+
     from stmcts.world.fields import Field
 
     f = build(cfg.env.field, "env.field", Field, "stmcts.world.fields.GaussianHotspots")
     lo, hi = cfg.env.bounds
-    centres = f.centres(f.initial())
+    with part_code("env.field", f"{type(f).__name__}'s initial() and centres()"):
+        centres = np.asarray(f.centres(f.initial()), dtype=float).reshape(-1, 2)
     for i, (x, y) in enumerate(centres):
         check(lo <= x <= hi and lo <= y <= hi, "env.field", [float(x), float(y)],
               f"hotspot {i}'s centre inside env.bounds=[{lo}, {hi}]²")

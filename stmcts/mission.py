@@ -7,6 +7,7 @@ metrics of step t are recorded and the hotspot moves, m_{t+1} = m_t + v(t, m_t).
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -16,14 +17,17 @@ import numpy as np
 
 from stmcts.config import Config, GPConfig, build_current, build_field, build_forecast_base, build_model, build_planner
 from stmcts.gp import Bounds, GaussianProcess
-from stmcts.models.protocol import ModelContext
-from stmcts.planners.protocol import PlannerContext, View
+from stmcts.models.protocol import ModelContext, checked_data_time
+from stmcts.planners.protocol import PlannerContext, View, checked
 from stmcts.primitives import PrimitiveLibrary
 from stmcts.world.fields import in_range, nearest
 from stmcts.world.forecast import ForecastCurrent
 from stmcts.world.grid import Grid, rmse
 from stmcts.world.sensor import Sensor
 from stmcts.world.streams import STREAM_FORECAST, STREAM_PLANNER, STREAM_SENSOR, spawn_streams
+
+
+logger = logging.getLogger("stmcts")
 
 
 class MissionError(RuntimeError):
@@ -39,6 +43,50 @@ class MissionLog:
     samples: list[dict] = field(default_factory=list)
     snapshots: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
     grid: Grid | None = None
+    time_budget: "TimeBudget | None" = None  # the planner's plan() against its time_budget_ms, if it has one
+
+
+@dataclass
+class TimeBudget:
+    """How the planner's plan() calls kept to its ``time_budget_ms``: nothing in stmcts can stop a
+    planner's Python code, so a planner of one's own must keep to it itself; overruns are
+    counted here (the run's manifest.json, ``time_budget``) and the first one is logged."""
+
+    budget_ms: float
+    decisions: int = 0
+    over_budget: int = 0
+    longest_ms: float = 0.0
+
+    @classmethod
+    def of(cls, planner) -> "TimeBudget | None":
+        b = getattr(planner, "time_budget_ms", None)
+        ok = isinstance(b, (int, float)) and not isinstance(b, bool) and math.isfinite(b) and b >= 0
+        return cls(float(b)) if ok else None
+
+    def record(self, seconds: float, t: int, s: int) -> None:
+        ms = 1000.0 * seconds
+        self.decisions += 1
+        self.longest_ms = max(self.longest_ms, ms)
+        if ms > self.budget_ms:
+            self.over_budget += 1
+            if self.over_budget == 1:
+                logger.warning("planner.time_budget_ms=%g: the decision of step %d, action %d, took %.1f ms (a tree "
+                               "search stops its iterations at the budget, its set-up aside; a planner of your own "
+                               "must keep to it itself); manifest.json counts the overruns", self.budget_ms, t, s, ms)
+
+    def report(self) -> dict:
+        return dict(budget_ms=self.budget_ms, decisions=self.decisions, over_budget=self.over_budget,
+                    longest_ms=round(self.longest_ms, 3))
+
+
+def returned(part, method: str, value, check: Callable, *args):
+    """check(value, *args): what `part`'s `method` returned, checked (the one check of every part's
+    return); a ValueError becomes a MissionError naming the part, the method and the field."""
+    try:
+        return check(value, *args)
+    except ValueError as e:
+        cls = type(part)
+        raise MissionError(f"{cls.__module__}.{cls.__qualname__}.{method}() returned a bad value: {e}") from None
 
 
 def make_forecast(cfg: Config, current, grid: Grid, stream: np.random.SeedSequence) -> ForecastCurrent:
@@ -165,6 +213,8 @@ def run_mission(
     log = MissionLog(grid=grid)
     snapshot_steps = set(cfg.output.steps(cfg.mission.steps))
     label = name or planner_name(planner)
+    budget = TimeBudget.of(planner)
+    log.time_budget = budget
 
     bar = None
     if progress:
@@ -182,16 +232,21 @@ def run_mission(
         for s in range(cfg.mission.actions_per_step):
             tic = time.perf_counter()
             ahead = (lambda steps, t=t: model.ahead(t, steps)) if callable(getattr(model, "ahead", None)) else None
-            view = View(model.at(t), pose, t, s, model.data_time(t), ahead)
+            data_time = returned(model, "data_time", model.data_time(t), checked_data_time, t)
+            view = View(model.at(t), pose, t, s, data_time, ahead)
+            start = time.perf_counter()
             decision = planner.plan(view, planner_rng)
+            if budget is not None:
+                budget.record(time.perf_counter() - start, t, s)
             plan_seconds += time.perf_counter() - tic
+            decision = returned(planner, "plan", decision, checked, library.size)
             iterations += decision.iterations
-            k = int(decision.action)
+            k = decision.action
             if k < 0:
                 pose = _recover(library, pose, lo, hi, cfg.primitives.divisions)
                 X = np.zeros((0, 2))
             else:
-                if k >= library.size or not library.valid(pose, lo, hi)[k]:
+                if not library.valid(pose, lo, hi)[k]:
                     raise MissionError(f"the planner chose primitive {k}, which is not a valid primitive here "
                                        f"(valid: {np.flatnonzero(library.valid(pose, lo, hi)).tolist()})")
                 X = library.place_points(pose, k)
@@ -202,9 +257,9 @@ def run_mission(
             log.trajectory.append(
                 dict(
                     step=t, action=s, primitive=k, x=pose[0], y=pose[1], heading=pose[2],
-                    reward_hotspot=float(decision.reward_hotspot), reward_arv=float(decision.reward_arv),
-                    front_size=int(decision.front_size), iterations=int(decision.iterations),
-                    tree_nodes=int(decision.nodes), tree_depth=int(decision.max_depth), n_samples=int(X.shape[0]),
+                    reward_hotspot=decision.reward_hotspot, reward_arv=decision.reward_arv,
+                    front_size=decision.front_size, iterations=decision.iterations,
+                    tree_nodes=decision.nodes, tree_depth=decision.max_depth, n_samples=int(X.shape[0]),
                     field_peak_x=float(peak[0]), field_peak_y=float(peak[1]),
                 )
             )

@@ -2,17 +2,20 @@
 
 Between time steps the tables are rewritten atomically, so a run killed at any moment leaves
 valid parquet files of every completed step; Ctrl-C or SIGTERM also marks the manifest
-``interrupted`` (exit 130 / 143), and an exception marks it ``failed``.
+``interrupted`` (exit 130 / 143), and an exception marks it ``failed``, as does a part's
+``sys.exit()`` during the run (which would otherwise end the command with its code, 0 included).
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import sys
 import time
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -49,22 +52,41 @@ def _signal_of(e: BaseException) -> int | None:
 
 class _Signals:
     """SIGINT/SIGTERM handlers that hold a signal back while the tables are being written, so
-    the files on disk and the manifest's steps_completed always describe the same steps; after
-    the first signal every later one is ignored, so the run can be finalised in peace."""
+    the files on disk and the manifest's steps_completed always describe the same steps; once
+    the run is being finalised every later signal is ignored, and so is a burst (those within
+    BURST seconds of the first). An interruption that a part's own code caught and dropped (a
+    bare ``except:``) is raised again at the end of the step (:meth:`check`); a signal after the
+    burst while it is still dropped calls `dropped` (which ends the run there and then)."""
 
-    def __init__(self) -> None:
+    BURST = 1.0  # [s]
+
+    def __init__(self, dropped: Callable[[int], None] | None = None) -> None:
         self.pending: int | None = None
         self.critical = False
-        self.fired = False
+        self.fired = False  # a signal has been raised
+        self.signum: int | None = None
+        self.at = 0.0
+        self.handling = False  # the run is being finalised
+        self.dropped = dropped
 
     def handler(self, signum, frame) -> None:
-        if self.fired:
-            return  # a burst of signals: the first one decides
+        if self.handling or (self.fired and time.monotonic() - self.at < self.BURST):
+            return  # the first one decides
         if self.critical:
             self.pending = signum
-        else:
-            self.fired = True
-            raise _Interrupted(signum)
+            return
+        if self.fired and self.dropped is not None:  # raised before, and something swallowed it
+            self.dropped(signum)
+        self._raise(signum)
+
+    def _raise(self, signum: int) -> "NoReturn":  # noqa: F821
+        self.fired, self.signum, self.at = True, signum, time.monotonic()
+        raise _Interrupted(signum)
+
+    def check(self) -> None:
+        """Raise again an interruption that was raised and then dropped."""
+        if self.fired and not self.handling:
+            raise _Interrupted(self.signum)
 
     def __enter__(self) -> "_Signals":
         self.critical = True
@@ -72,10 +94,20 @@ class _Signals:
 
     def __exit__(self, *exc) -> None:
         self.critical = False
-        if self.pending is not None and exc[0] is None and not self.fired:
+        if self.pending is not None and exc[0] is None and not self.handling:
             signum, self.pending = self.pending, None
-            self.fired = True
-            raise _Interrupted(signum)
+            self._raise(signum)
+
+
+def _origin(e: BaseException) -> str:
+    """Where `e` was raised: the file, line and function of its innermost Python frame."""
+    tb = e.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    if tb is None:
+        return "an unknown place"
+    code = tb.tb_frame.f_code
+    return f"{Path(code.co_filename).name}:{tb.tb_lineno} ({code.co_name})"
 
 
 def summary(cfg: Config, name: str, metrics, wall: float, folder: Path) -> str:
@@ -98,8 +130,9 @@ def run_to_folder(
     ends the run as ``interrupted`` (exit 128 + signal), or as ``completed`` if every step was
     already written."""
     from stmcts import io
+    from stmcts.components import failure
     from stmcts.config import build_planner
-    from stmcts.mission import planner_name, run_mission
+    from stmcts.mission import MissionError, planner_name, run_mission
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -120,10 +153,32 @@ def run_to_folder(
     def complete(mlog) -> None:
         if not (folder / "snapshots.parquet").exists():  # no snapshot step was reached
             io.write_tables(mlog, folder, names=("snapshots",))
+        if mlog.time_budget is not None:
+            manifest["time_budget"] = mlog.time_budget.report()
         manifest["summary"] = summary(cfg, name, mlog.metrics, time.perf_counter() - start, folder)
         finish(io.Status.completed, state["steps"])
 
-    signals = _Signals()
+    def dropped(signum: int) -> None:
+        """A second signal while a part's code keeps swallowing the first: end the run here."""
+        signals.handling = True
+        try:
+            if state["steps"] == cfg.mission.steps and state["log"] is not None:
+                complete(state["log"])
+            else:
+                finish(io.Status.interrupted, state["steps"])
+        except OSError:
+            pass
+        log.warning("%s again: a part's code caught the interruption and went on; %s keeps %d completed steps",
+                    signal.Signals(signum).name, folder, state["steps"])
+        logging.shutdown()
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(128 + signum)
+
+    signals = _Signals(dropped)
 
     def on_step(mlog) -> None:
         with signals:
@@ -133,7 +188,10 @@ def run_to_folder(
             state["steps"] = len(mlog.metrics)
             state["log"] = mlog
             manifest["steps_completed"] = state["steps"]
+            if mlog.time_budget is not None:
+                manifest["time_budget"] = mlog.time_budget.report()
             io.write_json(manifest, folder / io.MANIFEST)
+        signals.check()
 
     previous = {}
     if _main_thread():
@@ -145,16 +203,24 @@ def run_to_folder(
             complete(mlog)
     except BaseException as e:
         signum = _signal_of(e)
-        if signum is None and not isinstance(e, Exception):  # SystemExit and the like: not ours to record
-            raise
-        signals.fired = True
+        signals.handling = True
+        error = e
+        if signum is None and not isinstance(e, Exception):
+            if type(e).__module__.startswith("stmcts"):  # the command's own (stdout gone): not the run's
+                raise
+            # SystemExit from inside the mission: a part's code tried to end the process, which
+            # would end the command with that code (0 for sys.exit()) and leave the run unfinished
+            error = MissionError(f"{failure(e)} raised at {_origin(e)}: a part's code may not end the process "
+                                 "during a run")
         if signum is None:  # a failure
-            manifest["error"] = f"{type(e).__name__}: {e}"
+            manifest["error"] = f"{type(error).__name__}: {error}"
             try:
                 finish(io.Status.failed, state["steps"])
             except OSError:  # a full disk: the manifest keeps its last good state
                 pass
-            raise
+            if error is e:
+                raise
+            raise error from e
         if state["steps"] == cfg.mission.steps and state["log"] is not None:  # every step written: it is complete
             complete(state["log"])
             log.warning("%s after the last step; %s holds the completed run", signal.Signals(signum).name, folder)
@@ -165,7 +231,7 @@ def run_to_folder(
     finally:
         for sig, handler in previous.items():
             # after a signal, the rest of a burst must not interrupt the way out
-            signal.signal(sig, signal.SIG_IGN if signals.fired else handler)
+            signal.signal(sig, signal.SIG_IGN if signals.handling else handler)
     return manifest
 
 
@@ -227,10 +293,12 @@ def run_job(dcfg) -> float:
 
         _log_traceback(folder)
         job = f"job {hc.job.num} ({' '.join(overrides)}): " if multirun else ""
+        from stmcts.components import failure
+
         if isinstance(e, OSError):
             cause = f"cannot write {getattr(e, 'filename', None) or folder}: {e.strerror or e}"
-        else:
-            cause = str(e) if isinstance(e, MissionError) else f"{type(e).__name__}: {e}"
+        else:  # one line, whatever a part's message holds
+            cause = (str(e).splitlines() or [""])[0] if isinstance(e, MissionError) else failure(e)
         print(f"stmcts: error: {job}{cause} (run folder {folder} marked failed)", file=sys.stderr)
         if multirun:  # the sweep goes on; the command exits 1 at the end (stmcts.cli.run)
             return float("nan")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass
 from typing import Any, Callable, Protocol
 
@@ -53,3 +55,16 @@ class FieldModel(Protocol):
         """The time step the estimate of :meth:`at` describes (the mean step of the samples it
         holds for a spatial model; t for a model that carries its samples to the present); None
         without data."""
+
+
+def checked_data_time(value: Any, t: int) -> float | None:
+    """What a model's :meth:`FieldModel.data_time` returned at step t, checked: None, or a time
+    step in [0, t] (its samples' steps are never in the future, nor before the mission; a
+    rounding above t is allowed). ValueError otherwise: the look-ahead that starts from it would
+    run for that many steps."""
+    if value is None:
+        return None
+    ok = isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)) and math.isfinite(value)
+    if not ok or not 0.0 <= float(value) <= t + 1e-9 * (1.0 + t):
+        raise ValueError(f"data_time({t})={value!r}: must be None or a time step in [0, {t}]")
+    return float(value)

@@ -9,7 +9,9 @@ figures).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import numbers
+from dataclasses import dataclass, fields
 from typing import Any, Callable, Protocol
 
 import numpy as np
@@ -70,6 +72,46 @@ class Decision:
     nodes: int = 0
     max_depth: int = 0
     field_peak: tuple[float, float] | None = None  # peak (x, y) of the field the hotspot reward used
+
+
+def checked(decision: Any, n_actions: int) -> Decision:
+    """The Decision a planner returned, as the mission reads it: every field checked and of its
+    declared type (an action, −1 or an index in [0, n_actions); rewards finite or NaN; counts
+    integers ≥ 0; the peak None or two finite numbers). ValueError naming the first bad field:
+    a value is never truncated or clamped into range."""
+    if not isinstance(decision, Decision):
+        raise ValueError(f"a {type(decision).__name__}, not a Decision")
+    out = {}
+    for f in fields(Decision):
+        v = getattr(decision, f.name)
+        if f.name == "action":
+            out[f.name] = _integer(f.name, v, -1, n_actions - 1, f"-1 or a primitive's index in [0, {n_actions})")
+        elif f.name.startswith("reward_"):
+            out[f.name] = _real(f.name, v, nan=True)
+        elif f.name == "field_peak":
+            if v is not None:
+                if not isinstance(v, (tuple, list, np.ndarray)) or len(v) != 2:
+                    raise ValueError(f"field_peak={v!r}: must be None or a pair (x, y)")
+                v = tuple(_real(f"field_peak[{i}]", c, nan=False) for i, c in enumerate(v))
+            out[f.name] = v
+        else:  # the search's counts
+            out[f.name] = _integer(f.name, v, 0, None, "an integer >= 0")
+    return Decision(**out)
+
+
+def _integer(name: str, v: Any, lo: int, hi: int | None, allowed: str) -> int:
+    ok = isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+    ok = ok and (isinstance(v, numbers.Integral) or (math.isfinite(v) and float(v).is_integer()))
+    if not ok or not (lo <= int(v) and (hi is None or int(v) <= hi)):
+        raise ValueError(f"{name}={v!r}: must be {allowed}")
+    return int(v)
+
+
+def _real(name: str, v: Any, nan: bool) -> float:
+    ok = isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+    if not ok or not (math.isfinite(v) or (nan and math.isnan(v))):
+        raise ValueError(f"{name}={v!r}: must be a finite number{' or NaN' if nan else ''}")
+    return float(v)
 
 
 class Planner(Protocol):
