@@ -25,8 +25,8 @@ decision of any length gives control back to Python (where a signal lands) every
 second or so, and keeps its tree in between.
 
 The compile takes about 9 s once, on two cores (:func:`warm_up`; the comment above ``_jit`` says
-what it cost before), and is cached on disk (Numba's ``cache=True``); later imports load it in
-under a second.
+what it cost before; about 45% more since the search runs in chunks, docs/speed.md), and is
+cached on disk (Numba's ``cache=True``); later imports load it in under a second.
 """
 
 from __future__ import annotations
