@@ -350,7 +350,7 @@ def test_a_full_disk_is_one_line_and_keeps_the_completed_steps(tmp_path):
         assert ("marked failed" in line[0]) == (status == "failed"), (status, line[0])
         assert status == "failed" or f"says {status!r}" in line[0], (status, line[0])
     finally:
-        subprocess.run(["umount", str(mnt)], capture_output=True)
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)  # lazily: the run may not have let go yet
 
 
 # ---------------------------------------------------------------------------------------------
