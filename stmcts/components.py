@@ -57,6 +57,20 @@ def nonnegative(key: str, value: Any) -> None:
     check(finite(value) and value >= 0, key, value, "must be a finite number >= 0")
 
 
+#: [m per time step] The largest speed a current, or the std of a forecast's error, may have: half
+#: the widest field allowed (env.bounds within ±1e6 m) in one step. Positions then stay below 1e11 m
+#: over the longest mission (100,000 steps), and their squares over the smallest length scales
+#: (1e-3 m) below 1e28, far inside floating point's range; a std of 1e300 m per step squared is not.
+MAX_SPEED = 1e6
+
+
+def speed(key: str, value: Any, zero: bool = False) -> None:
+    """A speed, or a per-step displacement's std [m per time step]: finite, > 0 (>= 0 with
+    `zero`) and at most MAX_SPEED."""
+    ok = finite(value) and (value >= 0 if zero else value > 0) and value <= MAX_SPEED
+    check(ok, key, value, f"a speed in {'[0' if zero else '(0'}, {MAX_SPEED:g}] m per time step")
+
+
 # ----------------------------------------------------------------------------------------------
 # Values by annotation
 # ----------------------------------------------------------------------------------------------

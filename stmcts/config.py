@@ -29,7 +29,9 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any, Optional
 
-from stmcts.components import ConfigError, build, check, finite, nonnegative, positive
+import numpy as np
+
+from stmcts.components import ConfigError, build, check, finite, nonnegative, positive, speed
 from stmcts.world.forecast import ForecastError
 
 __all__ = ["Config", "ConfigError", "to_config", "validate"]
@@ -80,7 +82,7 @@ class ForecastConfig:
     file: Any = None
 
     def __post_init__(self) -> None:
-        nonnegative("forecast.noise_std", self.noise_std)
+        speed("forecast.noise_std", self.noise_std, zero=True)
         positive("forecast.error_lengthscale", self.error_lengthscale)
         p = self.error_persistence
         check(finite(p) and 0 <= p < 1, "forecast.error_persistence", p, "a number in [0, 1)")
@@ -121,10 +123,13 @@ class PrimitivesConfig:
         positive("primitives.turning_radius", self.turning_radius)
         positive("primitives.sample_spacing", self.sample_spacing)
         check(self.radius <= 1e4 and self.turning_radius <= 1e4, "primitives.radius", self.radius, "at most 1e4 m (and turning_radius too)")
+        # Dubins' words are solved in units of the turning radius, where a distance of r / ρ is
+        # squared: below a micrometre, a primitive's end is 1e10 radii away or more
+        check(self.turning_radius >= 1e-6, "primitives.turning_radius", self.turning_radius, "at least 1e-6 m (and at most 1e4 m)")
         # A Dubins path to a point r away, turning radius ρ, is at most about r + 2πρ long: its
         # samples, and the planner's (K, M, K, M) table of kernel blocks between primitives.
         m = (self.radius + 2 * math.pi * self.turning_radius) / self.sample_spacing + 2
-        size = 8 * (self.count * m) ** 2
+        size = 8 * (self.count * m) ** 2 if m <= MAX_SAMPLES_PER_PRIMITIVE else math.inf  # (count m)² overflows for tiny spacings
         check(m <= MAX_SAMPLES_PER_PRIMITIVE and size <= MAX_BLOCK_BYTES, "primitives.sample_spacing", self.sample_spacing,
               f"a spacing that keeps a primitive at most {MAX_SAMPLES_PER_PRIMITIVE} samples (about {m:.0f} here, "
               f"radius {self.radius:g} m, turning_radius {self.turning_radius:g} m)")
@@ -149,6 +154,12 @@ class MissionConfig:
         check(self.actions_per_step >= 1, "mission.actions_per_step", self.actions_per_step, "an integer >= 1")
 
 
+#: [lo, hi] of each hyperparameter of gp.* and of its bounds (normalised units; lengthscale in m).
+GP_RANGES = {"lengthscale": (1e-3, 1e6), "signal_var": (1e-12, 1e12), "noise_var": (1e-12, 1e6)}
+#: gp.noise_var / gp.signal_var at least this: the relative jitter of stmcts.gp.robust_cholesky.
+MIN_NOISE_TO_SIGNAL = 1e-12
+
+
 @dataclass
 class GPConfig:
     # Refit (σ_f², l, σ_n²) by maximum likelihood after every action (the paper's reading).
@@ -157,7 +168,7 @@ class GPConfig:
     optimize: bool = False
     lengthscale: float = 10.0  # initial l [m]
     signal_var: float = 1.0  # initial σ_f² (normalised units)
-    noise_var: float = 0.01  # initial σ_n² (normalised units)
+    noise_var: float = 0.01  # initial σ_n² (normalised units); not below the sensor's noise in those units (check_noise_against_sensor)
     normalize_y: bool = True
     center_y: bool = False  # False: scale only, so far from data the estimate reverts to 0
     lengthscale_bounds: list[float] = field(default_factory=lambda: [0.5, 150.0])
@@ -165,14 +176,20 @@ class GPConfig:
     noise_var_bounds: list[float] = field(default_factory=lambda: [1e-6, 10.0])
 
     def __post_init__(self) -> None:
-        for key, (lo, hi) in (("lengthscale", (1e-3, 1e6)), ("signal_var", (1e-12, 1e12)), ("noise_var", (1e-12, 1e6))):
+        # The same range for a hyperparameter and for its bounds, which the refit may reach.
+        for key, (lo, hi) in GP_RANGES.items():
             v = getattr(self, key)
             check(finite(v) and lo <= v <= hi, f"gp.{key}", v, f"a number in [{lo:g}, {hi:g}]")
             lo_hi = getattr(self, f"{key}_bounds")
             check(
-                len(lo_hi) == 2 and all(finite(v) for v in lo_hi) and 0 < lo_hi[0] <= lo_hi[1],
-                f"gp.{key}_bounds", lo_hi, "[lo, hi] with 0 < lo <= hi",
+                len(lo_hi) == 2 and all(finite(v) for v in lo_hi) and lo <= lo_hi[0] <= lo_hi[1] <= hi,
+                f"gp.{key}_bounds", lo_hi, f"[lo, hi] with {lo:g} <= lo <= hi <= {hi:g}",
             )
+        # Where K is not positive definite in floating point, the factorisation adds a jitter of
+        # 1e-12 of K's mean diagonal: a smaller noise would be swamped by it, unannounced.
+        check(self.noise_var >= MIN_NOISE_TO_SIGNAL * self.signal_var, "gp.noise_var", self.noise_var,
+              f"at least {MIN_NOISE_TO_SIGNAL:g} x gp.signal_var={self.signal_var:g} (the jitter the Cholesky "
+              "factorisation may add would exceed it)")
 
 
 @dataclass
@@ -274,12 +291,43 @@ def build_field(cfg: Config):
     return f
 
 
+def sensor_noise_floor(cfg: Config, truth_field) -> float:
+    """The least noise variance, in the GP's normalised units, that the sensor leaves in any
+    window of data: σ_s² / y_scale², with y_scale² = mean(y²) <= f_peak² + σ_s² (f_peak the
+    field's largest value at t = 0, at a hotspot's centre), or σ_s² unnormalised."""
+    s2 = float(cfg.sensor.noise_std) ** 2
+    if s2 == 0.0:
+        return 0.0
+    if not cfg.gp.normalize_y:
+        return s2
+    state = truth_field.initial()
+    try:
+        peak = float(np.max(truth_field.density(state, np.asarray(truth_field.centres(state), dtype=float))))
+    except Exception:  # noqa: BLE001 - a plugged-in field's own failure: the mission reports it
+        return 0.0
+    return s2 / (peak * peak + s2) if math.isfinite(peak) else 0.0
+
+
+def check_noise_against_sensor(cfg: Config, truth_field) -> None:
+    """gp.noise_var not below the sensor's own noise (:func:`sensor_noise_floor`): a GP told the
+    data are more exact than the sensor makes them interpolates the noise, and between samples a
+    few millimetres apart its estimate swings far beyond the data (1e-12 with the default sensor:
+    an RMSE about 1,000 times the all-zero estimate's, the exact posterior's). A refit
+    (gp.optimize) chooses the noise from the data itself."""
+    if cfg.gp.optimize:
+        return
+    floor = sensor_noise_floor(cfg, truth_field)
+    check(cfg.gp.noise_var >= floor, "gp.noise_var", cfg.gp.noise_var,
+          f"at least {floor:.3g}, the noise sensor.noise_std={cfg.sensor.noise_std:g} leaves in the GP's "
+          "normalised data at the field's peak (below it the GP fits the noise)")
+
+
 def validate(cfg: Config) -> None:
     """Build every pluggable part once (construction only: cheap, nothing written), so that a
     bad key or value fails here with one line, before anything runs; then the combinations."""
     truth = build_current(cfg)
     build_forecast_base(cfg, truth)
-    build_field(cfg)
+    check_noise_against_sensor(cfg, build_field(cfg))
     planner = build_planner(cfg)
     model = build_model(cfg)
     window = type(model).__module__ == "stmcts.models.window"

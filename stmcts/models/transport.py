@@ -25,6 +25,7 @@ transport.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,15 +37,35 @@ from stmcts.models.samples import Samples
 MAX_MEMORY = 10_000  # steps
 
 
+def _expm1_minus_x(x: np.ndarray) -> np.ndarray:
+    """e^x − 1 − x for x (n,), to a few ulps: by its Taylor series Σ_{k≥2} x^k / k! where |x| < 1
+    (where expm1(x) − x would cancel), by expm1(x) − x elsewhere."""
+    small = np.abs(x) < 1.0
+    xs = np.where(small, x, 0.0)
+    p = np.full(xs.shape, 1.0 / math.factorial(20))  # the terms beyond x^20 / 20! are below 1e-18 x²
+    for k in range(19, 1, -1):
+        p = p * xs + 1.0 / math.factorial(k)
+    return np.where(small, xs * xs * p, np.expm1(x) - x)
+
+
 def position_variance_steps(age: np.ndarray, kind: str, rho: float) -> np.ndarray:
     """S(a): the variance of a sample's transported position, in units of the forecast error's
-    variance per component, for ages a (n,) [steps] (module docstring)."""
+    variance per component, for ages a (n,) [steps] (module docstring), to a few ulps for every
+    ρ in [0, 1).
+
+    S(a) = a + 2ρ (a ε − (1 − ρ^a)) / ε², ε = 1 − ρ. Where a ε < 1 the two terms of the
+    numerator nearly cancel (at ρ = 1 − 1e−10 and a = 30 they gave S = 30 for 900), so there it is
+    written with λ = ln ρ: a ε − (1 − ρ^a) = φ(a λ) − a φ(λ), φ(x) = e^x − 1 − x, whose terms
+    are a² λ²/2 and a λ²/2 to leading order (at most a factor 2 cancels)."""
     a = np.asarray(age, dtype=float)
     if rho == 0.0 or kind == "cell":
         return a
-    # a + 2 Σ_{j=1}^{a-1} (a - j) ρ^j, in closed form
     r = rho
-    geo = r * (a * (1 - r) - (1 - r**a)) / (1 - r) ** 2
+    eps = 1.0 - r  # exact for r >= 0.5 (Sterbenz), which is where it matters
+    closed = r * (a * (1 - r) - (1 - r**a)) / (1 - r) ** 2  # accurate where a ε >= 1
+    lam = math.log(r)
+    series = r * (_expm1_minus_x(a * lam) - a * _expm1_minus_x(np.full(a.shape, lam))) / (eps * eps)
+    geo = np.where(a * eps >= 1.0, closed, series)
     return a + 2.0 * geo
 
 

@@ -19,7 +19,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from stmcts.components import check, positive
+from stmcts.components import check, finite
 from stmcts.planners.protocol import Decision, PlannerContext, View
 from stmcts.planners.reach import Information, Reach
 
@@ -37,7 +37,8 @@ class Lawnmower:
     baseline: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
-        positive("spacing", self.spacing)
+        # at most 2 million lanes on the widest field allowed (2e6 m): the route is built at once
+        check(finite(self.spacing) and 1.0 <= self.spacing <= 1e6, "spacing", self.spacing, "a distance in [1, 1e6] m")
         check(str(self.reach) == "none", "reach", str(self.reach), "none (the lawnmower has no objectives)")
         check(str(self.information) == "arv", "information", str(self.information), "arv (the lawnmower has no objectives)")
 

@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from stmcts.components import check, finite, nonnegative, positive
+from stmcts.components import check, finite, speed
 
 
 class Current(Protocol):
@@ -32,7 +32,7 @@ class RotatingUniformCurrent:
     period: int = 60  # [time steps per revolution]
 
     def __post_init__(self) -> None:
-        nonnegative("speed", self.speed)
+        speed("speed", self.speed, zero=True)
         check(isinstance(self.period, int) and self.period >= 1, "period", self.period, "an integer >= 1")
 
     def __call__(self, t: int, xy: np.ndarray) -> np.ndarray:
@@ -56,8 +56,8 @@ class VortexCurrent:
 
     def __post_init__(self) -> None:
         check(all(finite(v) for v in self.centre), "centre", self.centre, "two finite numbers [x, y]")
-        positive("period", self.period)
-        positive("max_speed", self.max_speed)
+        check(finite(self.period) and self.period >= 1e-6, "period", self.period, "a number of steps >= 1e-6")  # ω = 2π/period stays finite
+        speed("max_speed", self.max_speed)
 
     @property
     def omega(self) -> float:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stmcts.components import check, finite, positive
+from stmcts.components import check, finite, speed
 
 
 @dataclass(frozen=True)
@@ -40,10 +40,10 @@ class DoubleGyre:
     def __post_init__(self) -> None:
         lo, hi = self.domain
         check(finite(lo) and finite(hi) and lo < hi, "domain", self.domain, "[lo, hi] with lo < hi")
-        positive("peak_speed", self.peak_speed)
-        positive("A", self.A)
+        speed("peak_speed", self.peak_speed)
+        check(finite(self.A) and 1e-6 <= self.A <= 1e6, "A", self.A, "a number in [1e-6, 1e6]")  # the speeds scale with A, then by 1/A
         check(finite(self.epsilon) and 0 <= self.epsilon < 0.5, "epsilon", self.epsilon, "a number in [0, 0.5)")
-        positive("omega", self.omega)
+        check(finite(self.omega) and 1e-6 <= self.omega <= 1e6, "omega", self.omega, "a number in [1e-6, 1e6] rad per unit of time")
         object.__setattr__(self, "_steps_per_unit", 1.0)
         raw = self._peak_raw()
         object.__setattr__(self, "_steps_per_unit", raw / self.peak_speed)
