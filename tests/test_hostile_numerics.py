@@ -1,7 +1,9 @@
 """Numerics inside the allowed ranges: formulas checked against independent references over the
 whole range, ranges that end where the numbers stop meaning anything, and the pre-run check
-catching what would overflow (one line, exit 2, nothing written)."""
+catching what would overflow (one line, exit 2, nothing written). Then two of `stmcts plot`'s:
+a failed call leaves no folder behind, and "(default)" marks only the package's defaults."""
 
+import json
 import math
 import warnings
 from decimal import Decimal, localcontext
@@ -283,3 +285,45 @@ def test_any_finite_value_runs_to_finite_metrics_or_is_one_line(case, value):
     m = pd.DataFrame(log.metrics)
     cols = ["rmse", "nlpd", "distance", "log_marginal_likelihood", "y_scale", "robot_x", "robot_y", "hotspot_x", "hotspot_y"]
     assert np.isfinite(m[cols].to_numpy(dtype=float)).all(), (overrides, m[cols])
+
+
+# ---------------------------------------------------------------------------------------------
+# 4. stmcts plot: a failed call leaves no folder; "(default)" only for the package's defaults
+# ---------------------------------------------------------------------------------------------
+
+
+def test_a_failed_plot_leaves_no_folder_it_made_and_keeps_the_users(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "manifest.json").write_text(json.dumps({"planner": "mpts", "seed": 0, "status": "completed"}))
+    (run / "samples.parquet").write_bytes(b"not parquet")
+    r = run_cli(["plot", str(run), "--out", str(tmp_path / "new" / "deeper"), "--animate", str(run)], tmp_path)
+    assert "cannot animate" in one_line(r)
+    assert not (tmp_path / "new").exists()
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    for out in (mine, mine / "sub"):
+        r = run_cli(["plot", str(run), "--out", str(out), "--animate", str(run)], tmp_path)
+        assert "cannot animate" in one_line(r)
+        assert mine.is_dir() and list(mine.iterdir()) == []  # the user's folder kept, nothing left in it
+    (tmp_path / "empty").mkdir()
+    r = run_cli(["plot", str(tmp_path / "empty"), "--out", str(tmp_path / "figs")], tmp_path)
+    assert "no readable completed runs" in one_line(r)
+    assert not (tmp_path / "figs").exists()
+
+
+def test_default_marks_only_the_package_default_not_what_a_scenario_set(tmp_path):
+    """A scenario of the user's that sets forecast.noise_std: that value is the scenario's, not
+    the default, though neither run gave the key on the command line."""
+    scenario = tmp_path / "conf" / "scenario"
+    scenario.mkdir(parents=True)
+    (scenario / "calm.yaml").write_text(
+        "# @package _global_\ndefaults:\n  - override /env/current: rotating\n  - override /env/field: hotspot\n"
+        "env:\n  name: calm\nforecast:\n  noise_std: 0.0\n")
+    a = run_cli(["run", *TINY, "hydra.run.dir=A"], tmp_path)
+    b = run_cli(["run", "--config-dir", str(tmp_path / "conf"), "scenario=calm", *TINY, "hydra.run.dir=B"], tmp_path)
+    assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
+    r = run_cli(["plot", "A", "B", "--out", "figs"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    groups = sorted(pd.read_csv(tmp_path / "figs" / "summary.csv")["group"].unique())
+    assert groups == ["scenario=calm, noise_std=0", "scenario=paper (default), noise_std=0.447 (default)"]

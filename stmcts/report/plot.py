@@ -74,31 +74,56 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--animate", type=Path, metavar="RUN", default=None, help="also write a GIF of this run folder")
     args = ap.parse_args(argv)
     out = args.out or (args.paths[0] / "plots")
+    made: list[Path] = []  # the folders this call creates, deepest last: removed again if it fails
     try:
         for p in args.paths:
             if not p.exists():
                 raise PlotError(f"{p}: no such file or folder")
         if out.exists() and not out.is_dir():
             raise PlotError(f"--out {out}: a file is there, not a folder")
+        made = [d for d in (out, *out.parents) if not d.exists()][::-1]
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise PlotError(f"--out {out}: cannot make the folder ({e.strerror or e})") from None
         if args.animate is not None:
-            from stmcts.report.animate import animate
-
-            run = args.animate
-            if not (run / "manifest.json").is_file() or not (run / "samples.parquet").is_file():
-                raise PlotError(f"{run}: not a run folder (no manifest.json or samples.parquet)")
-            out.mkdir(parents=True, exist_ok=True)
-            try:
-                gif = animate(run, out / f"{run.resolve().name}.gif")
-            except Exception as e:  # noqa: BLE001 - unreadable YAML/parquet of one run: say which
-                raise PlotError(f"{run}: cannot animate ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})")
-            print(f"wrote {gif}")
+            print(f"wrote {_animate(args.animate, out)}")
         files = make_all(args.paths, out, args.format)
     except PlotError as e:
+        _remove_if_empty(made)
         print(f"stmcts plot: error: {e}", file=sys.stderr)
         raise SystemExit(2)
+    except BaseException:
+        _remove_if_empty(made)
+        raise
     print(Path(files["summary_md"]).read_text(), end="")
     print(f"wrote {', '.join(str(Path(f).name) for f in files.values())} to {out}")
+
+
+def _animate(run: Path, out: Path) -> Path:
+    """The run's GIF in `out`, written under a temporary name and renamed, so that a failed
+    animation leaves no file behind."""
+    from stmcts.report.animate import animate
+
+    if not (run / "manifest.json").is_file() or not (run / "samples.parquet").is_file():
+        raise PlotError(f"{run}: not a run folder (no manifest.json or samples.parquet)")
+    gif = out / f"{run.resolve().name}.gif"
+    tmp = out / f".{gif.stem}.partial.gif"  # the writer takes the format from the suffix
+    try:
+        animate(run, tmp)
+        tmp.replace(gif)
+    except Exception as e:  # noqa: BLE001 - unreadable YAML/parquet of one run: say which
+        raise PlotError(f"{run}: cannot animate ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+    return gif
+
+
+def _remove_if_empty(made: list[Path]) -> None:
+    """Remove the folders a failed call created, deepest first, each only if it is empty (a
+    folder the user already had is never in the list)."""
+    for d in reversed(made):
+        try:
+            d.rmdir()
+        except OSError:
+            return
