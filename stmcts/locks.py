@@ -32,7 +32,7 @@ class Busy(Exception):
 
 
 def _key(folder: Path) -> Path:
-    return Path(os.path.abspath(folder))
+    return Path(os.path.realpath(folder))  # through links: one folder, one key
 
 
 def _holder(fd: int) -> str:

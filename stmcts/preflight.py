@@ -293,9 +293,7 @@ def claim(p: Plan) -> None:
                 decide(job, p.resume, p.overwrite, "hydra.sweep.subdir")
     except PreflightError:
         locks.release(folder)
-        if made:
-            (folder / locks.LOCK).unlink(missing_ok=True)
-        for q in made:
+        for q in made:  # the folders made for the lock (the lock file stays: another may have it open)
             try:
                 q.rmdir()
             except OSError:
@@ -539,6 +537,9 @@ def plan(cl: CommandLine) -> Plan:
                 if any("${" in lit for lit in parts[::2]):
                     raise PreflightError(f"hydra.sweep.subdir={template!r}: only plain ${{key}} interpolations are supported")
                 folder = Path(sweep_dir) / sub
+                if Path(sub).is_absolute() or ".." in Path(sub).parts:
+                    raise PreflightError(f"hydra.sweep.subdir={template!r} puts job {num} in {folder}, outside "
+                                         f"hydra.sweep.dir={sweep_dir}: a job's folder lies inside its sweep's")
                 job = Job(num, [f"{k}={values[k]}" for k in task_keys], folder)
                 if folder in seen:
                     other = seen[folder]
@@ -717,11 +718,11 @@ def _without(compose, name: str, overrides: list[str], key: str):
 
 
 def failed_jobs(p: Plan) -> list[Job]:
-    """After a sweep: the jobs whose folders do not hold a completed run."""
+    """After a sweep: the jobs whose folders do not hold a completed run of that job."""
     out = []
     for job in p.jobs:
         m = read_manifest(job.folder)
-        if not (isinstance(m, dict) and m.get("status") == "completed"):
+        if not (isinstance(m, dict) and m.get("status") == "completed" and same_job(m, job.overrides)):
             out.append(job)
     return out
 

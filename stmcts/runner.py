@@ -334,9 +334,21 @@ def _run_held(cfg, dcfg, hc, folder: Path, overrides: list[str], name, job: str,
     from omegaconf import OmegaConf
 
     from stmcts import identity
-    from stmcts.preflight import clear
+    from stmcts.preflight import Job, PreflightError, clear, decide
 
     ident = identity.of(OmegaConf.to_container(dcfg, resolve=True), Path(hc.runtime.cwd))
+    # what the folder holds, decided again under its lock: it may have changed since the pre-run
+    # check, or lie where that check could not look
+    held = Job(hc.job.num if multirun else 0, overrides, folder)
+    try:
+        decide(held, cfg.output.resume, cfg.output.overwrite, "hydra.sweep.subdir" if multirun else "hydra.run.dir")
+    except PreflightError as e:
+        print(f"stmcts: error: {job}{e}", file=sys.stderr)
+        if multirun:
+            return float("nan")
+        raise SystemExit(2)
+    if held.action == "clear":
+        clear(folder, log_open=True)
     if cfg.output.resume:
         done, why = _previous(folder, overrides, ident)
         if done is not None:

@@ -249,3 +249,39 @@ def test_the_lock_is_refused_with_the_holder_named_in_process(tmp_path):
     locks.hold(tmp_path / "f", "k")  # free once its holder is gone
     assert locks.holds(tmp_path / "f")
     locks.release(tmp_path / "f")
+
+
+@pytest.mark.parametrize("subdir", ["/tmp/elsewhere/${hydra.job.num}", "../out/${hydra.job.num}"])
+def test_a_jobs_folder_outside_its_sweeps_is_one_line(cli, tmp_path, subdir):
+    line = one_line(cli(["run", "-m", "planner=uct", "seed=0,1", *TINY, "hydra.sweep.dir=sw", f"hydra.sweep.subdir={subdir}"]))
+    assert "outside hydra.sweep.dir=sw" in line and not (tmp_path / "sw").exists()
+
+
+def test_a_job_whose_folder_took_another_run_after_the_check_leaves_it_alone(tmp_path):
+    """The job decides again under its folder's lock: a run planted there mid-sweep is refused,
+    one line, and kept as it was; the sweep exits 1 with its count."""
+    p = _start(["-m", *LONG, "seed=0,1", "hydra.sweep.dir=sw"], tmp_path)
+    _wait_for(tmp_path / "sw" / "0_uct_seed0" / "metrics.parquet")
+    planted = tmp_path / "sw" / "1_uct_seed1"
+    planted.mkdir()
+    manifest = {"status": "completed", "planner": "mpts", "seed": 7, "overrides": ["seed=7"]}
+    (planted / "manifest.json").write_text(json.dumps(manifest))
+    _, err = p.communicate(timeout=600)
+    assert p.returncode == 1 and "Traceback" not in err, err
+    lines = [ln for ln in err.splitlines() if ln.startswith("stmcts: error:")]
+    assert any("1_uct_seed1 holds another run" in ln for ln in lines) and "1 of 2 jobs" in lines[-1], err
+    assert json.loads((planted / "manifest.json").read_text()) == manifest
+    assert not (planted / "metrics.parquet").exists()
+
+
+def test_plot_keeps_runs_without_a_recorded_identity_apart(cli, tmp_path):
+    for seed in (0, 1):
+        assert cli(["run", "planner=uct", f"seed={seed}", *TINY, f"hydra.run.dir=r{seed}"]).returncode == 0
+    f = tmp_path / "r1" / "manifest.json"
+    man = json.loads(f.read_text())
+    del man["identity"], man["config"]
+    f.write_text(json.dumps(man))
+    r = cli(["plot", "r0", "r1", "--out", "figs"])
+    assert r.returncode == 0, r.stderr
+    table = pd.read_csv(tmp_path / "figs" / "summary.csv")
+    assert len(table) == 2 and any("unrecorded" in g for g in table["group"]), table

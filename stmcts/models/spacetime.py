@@ -110,4 +110,7 @@ class SpaceTimeModel:
         if not self.s.n:
             return None
         w = self.weights(t)
-        return float(w @ self.s.t / w.sum())
+        total = w.sum()
+        if not total > 0:  # every weight underflowed (l_t of a small fraction of a step): the newest data
+            return float(self.s.t.max())
+        return float(w @ self.s.t / total)

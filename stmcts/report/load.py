@@ -123,6 +123,8 @@ def _settings(folder: Path, overrides: dict[str, str], manifest: dict, choices: 
         out["stmcts"] = str(ident.get("stmcts"))
         for key, digest in (ident.get("inputs") or {}).items():
             out[f"{key}#sha256"] = str(digest)[:12]
+    else:  # written before identities were recorded: not known to be the same as any run that records one
+        out["stmcts"] = "unrecorded"
     for group, value in choices.items():
         if not group.startswith(IGNORED_CHOICES):
             out[f"choice:{group}"] = value

@@ -277,7 +277,12 @@ class FileCurrent:
         check(finite(lo) and finite(hi) and lo < hi, "domain", self.domain, "[lo, hi] with lo < hi")
         check(self.steps >= 1, "steps", self.steps, "an integer >= 1")
         path = resolve_path(self.path)
-        key = (str(path), self.u, self.v, tuple(self.centre), self.box_size, self.start, self.seconds_per_step,
+        try:  # the file's size and time too: a file rewritten under the same name is read again
+            st = path.stat()
+            version = (st.st_size, st.st_mtime_ns)
+        except OSError:
+            version = None
+        key = (str(path), version, self.u, self.v, tuple(self.centre), self.box_size, self.start, self.seconds_per_step,
                tuple(self.domain), self.steps, self.depth_index)
         if key not in _CACHE:
             _CACHE[key] = self._load(path)

@@ -482,3 +482,17 @@ def test_every_planner_works_with_every_model(model):
                       + ([] if planner in ("greedy", "lawnmower") else ["planner.iterations=5"]))
         t = run_mission(dataclasses.replace(cfg, model=model)).metrics
         assert np.isfinite([r["rmse"] for r in t]).all() and np.isfinite([r["nlpd"] for r in t]).all(), planner
+
+
+def test_a_space_time_model_whose_weights_all_underflow_still_names_its_data_time():
+    """l_t of a thousandth of a step: a sample one step old has weight exp(-5e5) = 0, and the
+    weighted mean time 0/0; the model then says its newest sample's time, inside [0, t]."""
+    from stmcts.config import Config
+    from stmcts.mission import run_mission
+    from stmcts.models.spacetime import SpaceTimeModel
+    from stmcts.planners.mpts import MPTS
+
+    cfg = Config(planner=MPTS(iterations=5), model=SpaceTimeModel(time_lengthscale=1e-3))
+    cfg.mission.steps, cfg.mission.actions_per_step = 3, 2
+    log = run_mission(cfg)
+    assert len(log.metrics) == 3 and all(np.isfinite(m["rmse"]) for m in log.metrics)

@@ -160,3 +160,17 @@ def test_a_bad_file_through_the_cli_is_one_line_exit_2(cli, tmp_path):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and "env.current.path='/nope.nc' is not allowed" in lines[0], r.stderr
     assert not (tmp_path / "outputs").exists()
+
+
+def test_a_file_rewritten_under_its_name_is_read_again(tmp_path):
+    """The reader keeps a file's data for the next job of a sweep; a file rewritten since (the
+    run's identity then records the new content) must give the new velocities, not the old."""
+    import os
+
+    old = write(tmp_path / "a.nc", lambda t, x, y: (0.3 + 0 * x, -0.1 + 0 * y))
+    new = write(tmp_path / "b.nc", lambda t, x, y: (0.2 + 0 * x, 0.1 + 0 * y))
+    path = tmp_path / "current.nc"
+    os.replace(old, path)
+    np.testing.assert_allclose(current(path)(0, PTS[:1]), [[0.3 * 60, -0.1 * 60]], rtol=1e-6)
+    os.replace(new, path)  # netcdf._CACHE is not cleared here: a second job in the same process
+    np.testing.assert_allclose(current(path)(0, PTS[:1]), [[0.2 * 60, 0.1 * 60]], rtol=1e-6)
