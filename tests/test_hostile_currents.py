@@ -302,3 +302,17 @@ def test_a_random_file_is_read_right_or_refused_in_one_line(tmp_path, c):
     want = np.tile(np.asarray(velocity) * c["seconds"] / scale, (9, 1))
     for t in (0, 1):
         np.testing.assert_allclose(f(t, pts), want, rtol=1e-12, atol=1e-12)
+
+
+def test_a_grid_of_dimensions_without_coordinate_values_is_refused(tmp_path):
+    """A ROMS-like C grid: u on (time, eta_u, xi_u), v on (time, eta_v, xi_v), no coordinate
+    variables. Its indices are not positions (and u and v sit half a cell apart): one line."""
+    t = np.datetime64("2026-01-01T00:00", "ns") + (np.arange(5) * 600 * 10**9).astype("timedelta64[ns]")
+    u = np.full((5, 10, 11), 0.1)
+    v = np.full((5, 11, 10), 0.1)
+    ds = xr.Dataset({"u": (("time", "eta_u", "xi_u"), u, {"units": "m s-1"}),
+                     "v": (("time", "eta_v", "xi_v"), v, {"units": "m s-1"})}, coords={"time": ("time", t)})
+    path = tmp_path / "roms.nc"
+    ds.to_netcdf(path, engine="h5netcdf")
+    with pytest.raises(ConfigError, match="no coordinate values"):
+        FileCurrent(path=str(path), centre=(0.0, 0.0), seconds_per_step=60.0, steps=3)

@@ -159,6 +159,9 @@ def _component(ds, var, key: str, depth_index: int, path: Path) -> _Component:
         check(0 <= depth_index < n, "depth_index", depth_index, f"a level of the {d!r} axis of {path}, 0 to {n - 1}")
     axes = []
     for d in (xdim, ydim):
+        if d not in ds.variables:  # a dimension without values: its indices are not positions
+            raise ConfigError("path", message=f"{path}: the {d!r} axis of {var.name!r} has no coordinate values "
+                                              "(a grid given by dimensions alone cannot be placed)")
         try:
             a = np.asarray(ds[d].values, dtype=float)
         except (TypeError, ValueError):
