@@ -8,6 +8,8 @@ compares runs by them, so a result is never kept, or pooled, for inputs it was n
 * **Inputs**: a SHA-256 of each file the config names (any string value that names an existing
   file, such as a NetCDF current), and of the source of every plugged-in class outside this
   package (its defaults and its code live there).
+* **Parts**: the planner, model, current and field as built, every field with its value, so
+  that a default changed in code shows wherever it is defined (a plug-in's base class too).
 * **Version**: this package's. A development checkout keeps one version across its commits: after
   changing the code, rerun with ``output.resume=false``.
 """
@@ -125,10 +127,12 @@ def version() -> str:
         return "unknown"
 
 
-def of(config: dict, cwd: Path) -> dict[str, Any]:
+def of(config: dict, cwd: Path, parts: dict | None = None) -> dict[str, Any]:
     """The identity of the run `config` (a resolved job config, without Hydra's node) defines:
-    ``{"config", "inputs", "stmcts", "digest"}``."""
-    ident = {"config": job_config(config), "inputs": inputs(config, cwd), "stmcts": version()}
+    ``{"config", "inputs", "parts", "stmcts", "digest"}``. `parts` holds the pluggable parts as
+    built (stmcts.components.to_node: every field, defaults included, wherever they are defined)."""
+    built = json.loads(json.dumps(_plain(parts or {}), default=repr))
+    ident = {"config": job_config(config), "inputs": inputs(config, cwd), "parts": built, "stmcts": version()}
     text = json.dumps(ident, sort_keys=True, separators=(",", ":"))
     return {**ident, "digest": hashlib.sha256(text.encode()).hexdigest()}
 
@@ -147,6 +151,10 @@ def difference(manifest: dict, ident: dict) -> str | None:
     for k in sorted(set(a) | set(b)):
         if a.get(k, "(unset)") != b.get(k, "(unset)"):
             return f"{k} was {a.get(k, '(unset)')!r}, is {b.get(k, '(unset)')!r}"
+    pa, pb = dict(_walk(old.get("parts") or {})), dict(_walk(ident["parts"]))
+    for k in sorted(set(pa) | set(pb)):
+        if pa.get(k, "(unset)") != pb.get(k, "(unset)"):
+            return f"the built {k} was {pa.get(k, '(unset)')!r}, is {pb.get(k, '(unset)')!r}"
     ia, ib = old.get("inputs") or {}, ident["inputs"]
     for k in sorted(set(ia) | set(ib)):
         if ia.get(k) != ib.get(k):

@@ -143,7 +143,7 @@ def run_to_folder(
     name = name or planner_name(planner)
     manifest = io.new_manifest(cfg.seed, name, overrides or [], baseline=bool(getattr(planner, "baseline", False)))
     if identity is not None:
-        manifest["identity"] = {k: identity[k] for k in ("digest", "stmcts", "inputs")}
+        manifest["identity"] = {k: identity[k] for k in ("digest", "stmcts", "inputs", "parts")}
         manifest["config"] = identity["config"]
     io.write_json(manifest, folder / io.MANIFEST)
     start = time.perf_counter()
@@ -267,6 +267,15 @@ def _previous(folder: Path, overrides: list[str], ident: dict) -> tuple[float | 
         return None, "its metrics.parquet cannot be read"
 
 
+def _built_parts(cfg: Config) -> dict:
+    """The pluggable parts as built, field by field (for the run's identity)."""
+    from stmcts.components import to_node
+    from stmcts.config import build_current, build_field, build_model, build_planner
+
+    return {"planner": to_node(build_planner(cfg)), "model": to_node(build_model(cfg)),
+            "env.current": to_node(build_current(cfg)), "env.field": to_node(build_field(cfg))}
+
+
 def _write_hydra_files(folder: Path, dcfg, hc) -> None:
     """Hydra's record of the job (.hydra/config.yaml, hydra.yaml, overrides.yaml), written once the
     job is known to run, so that a skipped run's files stay those of the run they describe (the
@@ -336,7 +345,7 @@ def _run_held(cfg, dcfg, hc, folder: Path, overrides: list[str], name, job: str,
     from stmcts import identity
     from stmcts.preflight import Job, PreflightError, clear, decide
 
-    ident = identity.of(OmegaConf.to_container(dcfg, resolve=True), Path(hc.runtime.cwd))
+    ident = identity.of(OmegaConf.to_container(dcfg, resolve=True), Path(hc.runtime.cwd), _built_parts(cfg))
     # what the folder holds, decided again under its lock: it may have changed since the pre-run
     # check, or lie where that check could not look
     held = Job(hc.job.num if multirun else 0, overrides, folder)

@@ -285,3 +285,23 @@ def test_plot_keeps_runs_without_a_recorded_identity_apart(cli, tmp_path):
     assert r.returncode == 0, r.stderr
     table = pd.read_csv(tmp_path / "figs" / "summary.csv")
     assert len(table) == 2 and any("unrecorded" in g for g in table["group"]), table
+
+
+def test_a_default_changed_in_a_plug_ins_base_class_is_run_again(cli, tmp_path):
+    """The identity holds the parts as built, every field: a default defined in another module
+    than the one _target_ names still shows."""
+    plugins = tmp_path / "plugins"
+    (plugins / "conf" / "planner").mkdir(parents=True)
+    source = (ROOT / "tests" / "plugins" / "straight_planner.py").read_text()
+    (plugins / "base_planner.py").write_text(source)
+    (plugins / "mine.py").write_text("from base_planner import Straight as _Base\n\n\nclass Straight(_Base):\n    pass\n")
+    (plugins / "conf" / "planner" / "mine.yaml").write_text("_target_: mine.Straight\n")
+    env = {"PYTHONPATH": str(plugins)}
+    args = ["run", "--config-dir", str(plugins / "conf"), "planner=mine", *TINY[:2], "hydra.run.dir=r"]
+    assert cli(args, env=env).returncode == 0
+    assert "; skipped" in cli(args, env=env).stdout
+    base = plugins / "base_planner.py"
+    base.write_text(source.replace("turn_penalty: float = 1.0", "turn_penalty: float = 2.0"))
+    r = cli(args, env=env)
+    assert r.returncode == 0 and "; skipped" not in r.stdout, r.stderr
+    assert "the built planner.turn_penalty was 1.0, is 2.0" in (tmp_path / "r" / "stmcts.log").read_text() + r.stdout
