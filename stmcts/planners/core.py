@@ -1263,8 +1263,17 @@ def search(problem, pose, params, rng):
             bool(problem.condition_on_path), table, tlo, tsp, tn, wtable, bool(weighted), D,
             CHUNK_ITERATIONS, CHUNK_WORK, result, means, visits, rewards,
         )
-        for _ in chunks:  # Python between chunks: a SIGINT or SIGTERM is raised here
-            pass
+        stopped = None
+        try:
+            for _ in chunks:  # Python between chunks: a SIGINT or SIGTERM is raised here
+                pass
+        except BaseException as e:  # noqa: BLE001 - raised again below
+            stopped = e
+        if stopped is not None:
+            # let the suspended compiled generator go with no exception in flight (Numba's
+            # generators have crashed when finalised while one unwinds), then raise it again
+            del chunks
+            raise stopped
     action, front_size, nodes, max_depth, outside = result.tolist()
     if outside:
         raise OutsideAnchors("the tree left the anchors' box")
