@@ -36,13 +36,16 @@ def write(path, U=0.2, V=-0.1, times=6, dt=600.0, units="m s-1", fill=None, time
           start=T0):
     """u, v on the x/y grid AXIS² at `times` instants `dt` [s] apart; U, V scalars or (times, N, N)
     arrays; `fill` declared as the _FillValue; `time_units` writes the time axis as numbers in
-    those units instead of dates; `depth` levels, level L holding (L + 1) · U."""
+    those units instead of dates; `depth` levels, level L holding (L + 1) · U (a declared fill
+    stays the fill)."""
     shape = (times, N, N)
     U, V = np.broadcast_to(np.asarray(U, float), shape), np.broadcast_to(np.asarray(V, float), shape)
     dims = ("time", "y", "x")
     if depth:
         level = np.arange(1, depth + 1, dtype=float)[None, :, None, None]
-        U, V = U[:, None] * level, V[:, None] * level
+        declared = fill is not None and not np.isnan(fill)
+        U, V = ((np.where(F[:, None] == fill, fill, F[:, None] * level) if declared else F[:, None] * level)
+                for F in (U, V))  # a declared fill stays the fill at every level
         dims = ("time", "depth", "y", "x")
     coords = dict(x=("x", AXIS, dict(units="m")), y=("y", AXIS, dict(units="m")))
     if depth:
