@@ -26,7 +26,8 @@ def _sweep_2d(order: list[int], U: list) -> list[int]:
     rows sorted by the first objective descending, then the second descending.
 
     Walking that order, a row is dominated iff some earlier row has a strictly larger second
-    objective, or an equal second and a strictly larger first objective.
+    objective, or an equal second and a strictly larger first objective. Compiled twin:
+    :func:`stmcts.planners.core.fronts.front2`.
     """
     first = order[0]
     keep = [first]
@@ -73,7 +74,7 @@ def snap_ties(U: list[list[float]], tol: float) -> list[list[float]]:
     The exact fronts of this module then treat values closer than `tol` as equal, so a last-bit
     difference between two values (rounding) cannot decide dominance. A run is cut where a
     value lies more than `tol` above the run's first value, so one run never spans more than
-    `tol`.
+    `tol`. Compiled twin: :func:`stmcts.planners.core.fronts.snap`.
     """
     out = [list(row) for row in U]
     if not U:

@@ -29,8 +29,8 @@ class PredictorKind(StrEnum):
 def median_shift(field: np.ndarray, velocity: np.ndarray, grid: Grid) -> np.ndarray:
     """One step of the paper's predictor. field (ny, nx); velocity (ny, nx, 2) [m/step].
 
-    Compiled (stmcts.planners.core's Numba, the same arithmetic in the same order, so the same
-    bits as :func:`median_shift_reference`, tested); the reference where Numba is missing."""
+    Compiled (:func:`stmcts.splat.median_shift_splat`, the same arithmetic in the same order, so
+    the same bits as :func:`median_shift_reference`, tested); the reference where Numba is missing."""
     fast = _compiled()
     if fast is None:
         return median_shift_reference(field, velocity, grid)
@@ -47,7 +47,7 @@ _KERNEL: list = []
 def _compiled():
     if not _KERNEL:
         try:
-            from stmcts.planners.core import splat
+            from stmcts.splat import splat
 
             _KERNEL.append(splat)
         except Exception:  # noqa: BLE001 - no Numba: the reference
@@ -56,7 +56,8 @@ def _compiled():
 
 
 def median_shift_reference(field: np.ndarray, velocity: np.ndarray, grid: Grid) -> np.ndarray:
-    """:func:`median_shift` in numpy (the reference the compiled one is tested against)."""
+    """:func:`median_shift` in numpy (the reference its compiled twin,
+    :func:`stmcts.splat.median_shift_splat`, is tested against)."""
     med = float(np.median(field))
     hot = field > med
     out = np.where(hot, med, field)

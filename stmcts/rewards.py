@@ -7,6 +7,10 @@ node: every node carries the inverse Cholesky factor of its conditioning set P =
 ancestors' points), the data's part shared by all nodes, and a child's factor is its parent's
 extended by one block of rows (a rank-m update). A rollout's last step does not even need that:
 one Schur complement gives its ARV from the previous primitive's factors.
+
+The compiled search's twin of :class:`PathInformation` is :mod:`stmcts.planners.core.arv` (each
+method below names the function that mirrors it there), with the same arithmetic written out
+in loops.
 """
 
 from __future__ import annotations
@@ -159,6 +163,8 @@ class PathInformation:
         self.root = Conditioning(gp.X_, gp.inverse_factor(), np.zeros((0, gp.n)))  # shared, never written to
 
     def _check_box(self, X: np.ndarray) -> None:
+        """OutsideAnchors if a point of X leaves the anchors' square (compiled twin:
+        :func:`stmcts.planners.core.geometry.outside_box`)."""
         if self.box is not None:
             x, y, h = self.box
             if np.max(np.abs(X[:, 0] - x)) > h or np.max(np.abs(X[:, 1] - y)) > h:
@@ -167,7 +173,8 @@ class PathInformation:
     def _arv(self, S: np.ndarray, B: np.ndarray, X: np.ndarray) -> float:
         """tr Σ(X) − tr(Σ(X) − S B^{-1} S) = tr(S B^{-1} S) = sum(S ∘ B^{-1} S)   (Eq. 4),
         per point, in the units of y²; with `weights`, each point's own variance reduction
-        (S B^{-1} S)_jj counts w(x_j) times (:func:`interest_weights`)."""
+        (S B^{-1} S)_jj counts w(x_j) times (:func:`interest_weights`). Compiled twins:
+        :func:`stmcts.planners.core.arv.arv_of`, :func:`~stmcts.planners.core.arv.interest_arv`."""
         T = spd_solve(B, S)
         if self.weights is None:
             return max(float(np.vdot(S, T)) / S.shape[0] * self.out_scale, 0.0)
@@ -175,14 +182,16 @@ class PathInformation:
         return max(float(self.weights(X) @ reduction) / S.shape[0] * self.out_scale, 0.0)
 
     def _project(self, cond: Conditioning, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """V = L_P^{-1} K(P, X), as its data rows (n, m) and path rows (a, m)."""
+        """V = L_P^{-1} K(P, X), as its data rows (n, m) and path rows (a, m). Compiled twin:
+        :func:`stmcts.planners.core.arv.project`."""
         self._check_box(X)
         Kp = se_kernel(cond.P, X, self.lengthscale, self.signal_var)
         return cond.LD @ Kp[: cond.n_data], cond.H @ Kp
 
     def single(self, cond: Conditioning, k: int, X: np.ndarray) -> tuple[float, ArvFactors]:
         """ARV of primitive k at its world points X (m, 2) given `cond`, and the factors
-        that :meth:`extend` and :meth:`arv_after` take."""
+        that :meth:`extend` and :meth:`arv_after` take. Compiled twin of Σ(X | P):
+        :func:`stmcts.planners.core.arv.posterior_block`."""
         m = X.shape[0]
         VD, VA = self._project(cond, X)
         S = self.blocks[k, :m, :m] - VD.T @ VD - VA.T @ VA  # Σ(X | P) = K(X, X) − V^T V   (Eq. 2)
@@ -194,7 +203,8 @@ class PathInformation:
         `factors` came from.
 
         chol(K_P'P' + σ²I) = [[L_P, 0], [V^T, L_s]] with L_s = chol(B), so its inverse is
-        [[L_P^{-1}, 0], [−L_s^{-1} V^T L_P^{-1}, L_s^{-1}]]: m new rows of H.
+        [[L_P^{-1}, 0], [−L_s^{-1} V^T L_P^{-1}, L_s^{-1}]]: m new rows of H. Compiled twin:
+        :func:`stmcts.planners.core.arv.extend_block`.
         """
         m = X.shape[0]
         Ls_inv, _ = dtrtri(spd_cholesky(factors.B), lower=1)
@@ -213,7 +223,8 @@ class PathInformation:
         that conditioning (`factors` are b's).
 
         With W = L_P^{-1} K(P, X) and C = Σ(X_b, X | P) = K(X_b, X) − V_b^T W, conditioning on
-        X_b as well leaves Σ(X | P, X_b) = K(X, X) − W^T W − C^T B_b^{-1} C.
+        X_b as well leaves Σ(X | P, X_b) = K(X, X) − W^T W − C^T B_b^{-1} C. Compiled twin:
+        :func:`stmcts.planners.core.arv.schur_after`.
         """
         m, mb = X.shape[0], self.counts[b]
         WD, WA = self._project(cond, X)
@@ -449,13 +460,15 @@ def _gram_root(G: np.ndarray) -> np.ndarray:
 
 
 def spd_cholesky(B: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factor of a small SPD matrix by LAPACK directly; jittered if it fails."""
+    """Lower Cholesky factor of a small SPD matrix by LAPACK directly; jittered if it fails
+    (compiled twin: :func:`stmcts.planners.core.linalg.cholesky`)."""
     L, info = dpotrf(B, lower=1)
     return L if info == 0 else robust_cholesky(B)
 
 
 def spd_solve(B: np.ndarray, S: np.ndarray) -> np.ndarray:
-    """B^{-1} S for a small SPD B by LAPACK's posv; through a jittered factor if that fails."""
+    """B^{-1} S for a small SPD B by LAPACK's posv; through a jittered factor if that fails
+    (compiled twin: :func:`stmcts.planners.core.linalg.cho_solve` after ``cholesky``)."""
     _, x, info = dposv(B, S, lower=1)
     if info == 0:
         return x

@@ -93,13 +93,14 @@ def test_compiled_median_shift_is_the_reference_bit_for_bit():
 def test_a_signal_during_the_compile_is_an_interrupt_not_a_failed_compile(monkeypatch):
     """SIGINT/SIGTERM arrive as the runner's interrupt, wherever the mission is; in the compile
     (or its load from the cache) it must end the run, not switch it to the Python search."""
-    from stmcts.planners import core, tree
+    from stmcts import warmup
+    from stmcts.planners import tree
     from stmcts.runner import _Interrupted
 
     def interrupted():
         raise _Interrupted(2)
 
-    monkeypatch.setattr(core, "warm_up", interrupted)
+    monkeypatch.setattr(warmup, "warm_up", interrupted)
     monkeypatch.setattr(tree, "_COMPILED", [])
     with pytest.raises(_Interrupted):
         tree.compiled_search()
@@ -154,7 +155,8 @@ def test_the_helpers_compiled_ahead_are_the_ones_the_driver_calls(tmp_path):
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
     first = "from stmcts.planners import core\nassert not core._cached()\ncore.compile_ahead()\n"
     second = ("from stmcts.planners import core\n"
-              "core.warm_up(ahead=False)\n"
+              "from stmcts.warmup import warm_up\n"
+              "warm_up(ahead=False)\n"
               "assert core._cached()\n"
               "print([(sum(d.stats.cache_hits.values()), sum(d.stats.cache_misses.values())) for d in core._ahead_signatures()])\n")
     for code in (first, second):
@@ -172,9 +174,9 @@ def test_a_stale_cache_is_cleared_of_this_modules_entries_only(tmp_path):
 
     code = ("import os\n"
             "from stmcts.planners import core\n"
-            "d = core.search_core._cache._cache_path\n"
+            "d = core.iterate._cache._cache_path\n"
             "os.makedirs(d, exist_ok=True)\n"
-            "names = ['core._project-1.py311.nbi', 'core._project-1.py311.1.nbc', 'core.notes.txt', 'other.f-1.py311.nbi']\n"
+            "names = ['arv.project-1.py311.nbi', 'tree._iterate-1.py311.1.nbc', 'core.notes.txt', 'other.f-1.py311.nbi']\n"
             "for n in names: open(os.path.join(d, n), 'w').close()\n"
             "core._clear_stale_cache()\n"
             "print(sorted(set(os.listdir(d)) & set(names)))\n")

@@ -85,6 +85,8 @@ class PathProblem:
         return (self._hotspot.mean(X), arv)  # Eq. (3)
 
     def step(self, state: RobotState, action: int) -> tuple[tuple[float, ...], RobotState]:
+        """The rewards of `action` from state and the state it leads to (compiled twin: ``_expand``
+        in :mod:`stmcts.planners.core.tree`)."""
         r, factors, X = self.rewards(state, action)
         cond = self.info.extend(state.cond, factors, X) if self.condition_on_path else self.info.root
         return r, self.state_at(self.library.end_pose(state.pose, action), cond)
@@ -94,7 +96,8 @@ class PathProblem:
 
         A rollout takes one primitive per step, so only that one is placed and evaluated. Its
         last step needs no conditioning of its own either: the ARV of primitive a right after
-        primitive b comes from b's factors by one Schur complement (:meth:`arv_after`).
+        primitive b comes from b's factors by one Schur complement (:meth:`arv_after`). Compiled
+        twin: ``_rollout`` in :mod:`stmcts.planners.core.tree`.
         """
         G = [0.0] * self.n_objectives
         for j in range(depth):

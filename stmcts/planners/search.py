@@ -7,6 +7,10 @@ created per iteration; with about ten children a node, plain Python floats beat 
 per-call overhead, with the same IEEE arithmetic. The problem supplies the rollout
 (:class:`RandomRollout` is the default policy built from ``valid`` and ``step``).
 
+This is the reference. Its compiled twin, :mod:`stmcts.planners.core`, runs the same search on a
+:class:`~stmcts.planners.problem.PathProblem` with the same draws and decisions; each function
+below that it mirrors names its twin there.
+
 Reward scale. UCB assumes returns in [0, 1]. Each objective is therefore normalised by the
 running min and max of the returns backed up at the same depth in this search, so siblings,
 which are always compared at one depth, span the full range. The span has two floors:
@@ -49,6 +53,9 @@ from stmcts.pareto import pareto_front, pareto_front_small, snap_ties
 
 
 class Selection(StrEnum):
+    """The child-selection rule: one function here (:func:`_ucb1`, :func:`_pareto_ucb`) and its
+    twin of the same name in the compiled core (:mod:`stmcts.planners.core.rules`)."""
+
     ucb1 = "ucb1"  # Eq. (11), scalar reward (UCT)
     pareto_ucb = "pareto_ucb"  # Eq. (5) + Pareto front + uniform pick (Pareto MCTS, MPTS)
 
@@ -59,9 +66,18 @@ class Backup(StrEnum):
 
 
 class FinalRule(StrEnum):
+    """The final-action rule: one function here (``_final_<rule>``) and its twin in the compiled
+    core (:mod:`stmcts.planners.core.rules`)."""
+
     pareto_front = "pareto_front"  # uniform pick from the front of the root children's means
     most_visited = "most_visited"
     best_mean = "best_mean"  # highest mean return (summed over normalised objectives if D > 1)
+
+
+#: Each rule's number, which the compiled core dispatches on (:mod:`stmcts.planners.core.rules`):
+#: defined here only.
+SELECTION_CODE = {Selection.ucb1: 0, Selection.pareto_ucb: 1}
+FINAL_CODE = {FinalRule.pareto_front: 0, FinalRule.most_visited: 1, FinalRule.best_mean: 2}
 
 
 class Problem(Protocol):
@@ -185,7 +201,8 @@ class _Tree:
         return i
 
     def backup(self, node: int, G: list[float], rollout_edges: int) -> None:
-        """Each node up to the root adds one visit and the return from its own edge down."""
+        """Each node up to the root adds one visit and the return from its own edge down.
+        Compiled twin: ``_backup`` in :mod:`stmcts.planners.core.tree`."""
         edges = rollout_edges
         while node > 0:
             G = [g + e for g, e in zip(G, self.edge_reward[node])]
@@ -208,7 +225,8 @@ class _Tree:
 
 class _Scale:
     """How the returns at one depth are mapped to [0, 1]: (r̄ − lo) / span per objective, the
-    span floored (module docstring); 0 where the span is 0."""
+    span floored (module docstring); 0 where the span is 0. Compiled twins:
+    :func:`stmcts.planners.core.fronts.spans` and :func:`~stmcts.planners.core.fronts.scaled_means`."""
 
     def __init__(self, tree: _Tree, depth: int, params: SearchParams):
         self.lo = tree.lo[depth]
@@ -237,65 +255,111 @@ def _pick(rng: np.random.Generator, best: list[int]) -> int:
 
 
 def _top(values: list[float], tol: float) -> list[int]:
-    """Indices of the values within `tol` of the largest."""
+    """Indices of the values within `tol` of the largest (compiled: :func:`stmcts.planners.core.fronts.top`)."""
     top = max(values)
     return [i for i, v in enumerate(values) if v >= top - tol]
 
 
 def _front(U: list[list[float]], tol: float) -> list[int]:
-    """Pareto front of the rows of U, values within `tol` of each other counted as equal."""
+    """Pareto front of the rows of U, values within `tol` of each other counted as equal
+    (compiled: :func:`stmcts.planners.core.fronts.snap`, :func:`~stmcts.planners.core.fronts.front2`)."""
     if tol > 0.0:
         U = snap_ties(U, tol)
     return pareto_front_small(U)
 
 
+# The selection rules: from the scaled means (k, D) of a node's k children (:class:`_Scale`), their
+# nodes and ln n of the parent's visits, the children to pick from, uniformly (indices into kids).
+
+
+def _ucb1(means: list[list[float]], kids: list[int], visits: list[int], ln_n: float, params: SearchParams) -> list[int]:
+    """UCB1, Eq. (11) (UCT): the children within tie_tolerance of the largest
+    mean + c sqrt(2 ln n / n_k), on the one objective. Compiled twin:
+    :func:`stmcts.planners.core.rules.ucb1`."""
+    c = params.exploration
+    u = [m[0] + c * math.sqrt(2.0 * ln_n / visits[k]) for m, k in zip(means, kids)]
+    return _top(u, params.tie_tolerance)
+
+
+def _pareto_ucb(means: list[list[float]], kids: list[int], visits: list[int], ln_n: float, params: SearchParams) -> list[int]:
+    """Pareto-UCB, Eq. (5) (Pareto MCTS, MPTS): the Pareto front of the means plus
+    sqrt((4 ln n + ln D) / 2n_k), values within tie_tolerance tied. Compiled twin:
+    :func:`stmcts.planners.core.rules.pareto_ucb`."""
+    num = 4.0 * ln_n + math.log(len(means[0]))
+    U = []
+    for m, k in zip(means, kids):
+        b = math.sqrt(num / (2.0 * visits[k]))
+        U.append([v + b for v in m])
+    return _front(U, params.tie_tolerance)
+
+
+_SELECTION_RULES = {Selection.ucb1: _ucb1, Selection.pareto_ucb: _pareto_ucb}
+
+
 def _select_child(tree: _Tree, node: int, params: SearchParams, rng: np.random.Generator) -> int:
+    """The child of a fully expanded node the selection rule picks, uniformly among its ties.
+    Compiled twin: ``_select`` in :mod:`stmcts.planners.core.tree`."""
     kids = tree.kids[node]
-    scale = _Scale(tree, tree.depth[node] + 1, params)
-    visits = tree.visits
-    ln_n = math.log(max(float(visits[node]), 1.0))
-    means = scale.means(tree, kids)
-    if params.selection is Selection.ucb1:
-        c = params.exploration
-        u = [m[0] + c * math.sqrt(2.0 * ln_n / visits[k]) for m, k in zip(means, kids)]  # Eq. (11)
-        best = _top(u, params.tie_tolerance)
-    else:
-        num = 4.0 * ln_n + math.log(tree.n_objectives)
-        U = []
-        for m, k in zip(means, kids):
-            b = math.sqrt(num / (2.0 * visits[k]))  # Eq. (5)
-            U.append([v + b for v in m])
-        best = _front(U, params.tie_tolerance)
+    means = _Scale(tree, tree.depth[node] + 1, params).means(tree, kids)
+    ln_n = math.log(max(float(tree.visits[node]), 1.0))
+    best = _SELECTION_RULES[params.selection](means, kids, tree.visits, ln_n, params)
     return kids[_pick(rng, best)]
 
 
+# The final-action rules: from the root's children (their nodes), their scaled means and the
+# Pareto front of their means, the children to pick from (indices into nodes).
+
+
+def _final_pareto_front(tree: _Tree, nodes: list[int], scaled: list[list[float]], front: list[int],
+                        params: SearchParams) -> list[int]:
+    """The front (compiled twin: :func:`stmcts.planners.core.rules.final_pareto_front`)."""
+    return front
+
+
+def _final_most_visited(tree: _Tree, nodes: list[int], scaled: list[list[float]], front: list[int],
+                        params: SearchParams) -> list[int]:
+    """The most visited (compiled twin: :func:`stmcts.planners.core.rules.final_most_visited`)."""
+    v = [tree.visits[c] for c in nodes]
+    return [i for i, x in enumerate(v) if x == max(v)]
+
+
+def _final_best_mean(tree: _Tree, nodes: list[int], scaled: list[list[float]], front: list[int],
+                     params: SearchParams) -> list[int]:
+    """The highest mean: exact on the raw means when D = 1 and the comparisons are exact, else the
+    sum of the scaled means within tie_tolerance (compiled twin:
+    :func:`stmcts.planners.core.rules.final_best_mean`)."""
+    tol = params.tie_tolerance
+    if tree.n_objectives == 1 and tol == 0.0 and not any(f > 0.0 for f in params.span_floor):
+        return _top([tree.returns[c][0] / tree.visits[c] for c in nodes], 0.0)
+    return _top([sum(m) for m in scaled], tol)
+
+
+_FINAL_RULES = {FinalRule.pareto_front: _final_pareto_front, FinalRule.most_visited: _final_most_visited,
+                FinalRule.best_mean: _final_best_mean}
+
+
 def _final_action(tree: _Tree, params: SearchParams, rng: np.random.Generator) -> tuple[int, int]:
+    """The root action the final rule picks, uniformly among its ties, and the size of the front
+    of the root children's means. Compiled twin: ``_final_action`` in
+    :mod:`stmcts.planners.core.tree`."""
     nodes = tree.kids[0]
     if not nodes:
         return -1, 0
     acts = [tree.action[c] for c in nodes]
-    tol, D = params.tie_tolerance, tree.n_objectives
+    tol = params.tie_tolerance
     scaled = _Scale(tree, 1, params).means(tree, nodes)
-    floors = any(f > 0.0 for f in params.span_floor)
-    if tol > 0.0 or floors:
+    if tol > 0.0 or any(f > 0.0 for f in params.span_floor):
         front = _front(scaled, tol)
     else:  # exact, on the raw means (the paper)
         front = pareto_front(np.array(tree.returns)[nodes] / np.array(tree.visits)[nodes][:, None]).tolist()
-    if params.final is FinalRule.pareto_front:
-        best = front
-    elif params.final is FinalRule.most_visited:
-        v = [tree.visits[c] for c in nodes]
-        best = [i for i, x in enumerate(v) if x == max(v)]
-    elif D == 1 and tol == 0.0 and not floors:  # exact, on the raw means
-        best = _top([tree.returns[c][0] / tree.visits[c] for c in nodes], 0.0)
-    else:
-        best = _top([sum(m) for m in scaled], tol)
-    best = np.asarray(best)
+    best = np.asarray(_FINAL_RULES[params.final](tree, nodes, scaled, front, params))
     return acts[int(best[rng.integers(best.size)])], len(front)
 
 
 def search(problem: Problem, root_state: Any, params: SearchParams, rng: np.random.Generator) -> SearchResult:
-    """Run MCTS from root_state and return the chosen root action.
+    """Run MCTS from root_state and return the chosen root action. Compiled twin, for a
+    PathProblem: :func:`stmcts.planners.core.search` (its loop: ``_iterate`` in
+    :mod:`stmcts.planners.core.tree`).
 
     Anytime: stops at ``params.iterations`` or ``params.time_budget_ms``, whichever comes
     first, but always after at least one iteration, so even a zero time budget returns a valid

@@ -32,13 +32,14 @@ _BIG_TREE: list = []  # [True] once a budget too big for the compiled core's tre
 
 def compiled_search():
     """stmcts.planners.core.search, imported and compiled (or loaded from Numba's cache) on
-    first use; None, after one warning naming the cause, if Numba is missing or fails (the
-    reference search then runs: the same decisions, slower)."""
+    first use, by :func:`stmcts.warmup.warm_up`; None, after one warning naming the cause, if
+    Numba is missing or fails (the reference search then runs: the same decisions, slower)."""
     if not _COMPILED:
         try:
+            from stmcts import warmup
             from stmcts.planners import core
 
-            seconds = core.warm_up()  # every specialisation, now: a load from the cache, or the compile
+            seconds = warmup.warm_up()  # every specialisation, now: a load from the cache, or the compile
             if seconds > 3.0:
                 log.info("compiled the search in %.0f s (once: Numba caches it on disk for later runs)", seconds)
             _COMPILED.append(core.search)
