@@ -40,6 +40,7 @@ test-all: $(TEST_STAMP)
 
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check stmcts hydra_plugins tests scripts
+	$(BIN)/lint-imports
 
 bench: $(TEST_STAMP)
 	$(BIN)/python scripts/bench.py $(BENCH_ARGS)

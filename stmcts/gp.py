@@ -19,7 +19,13 @@ from scipy.linalg.lapack import dpotrf, dpotri, dpotrs
 
 # The kernels and the factors have their own modules; their names stay importable from here.
 from stmcts.factors import (  # noqa: F401
-    TRIANGULAR_PRODUCT_MIN_N, CholeskyFactor, InverseFactor, grow_factor, grown_rows, lower_solve, lower_times,
+    TRIANGULAR_PRODUCT_MIN_N,
+    CholeskyFactor,
+    InverseFactor,
+    grow_factor,
+    grown_rows,
+    lower_solve,
+    lower_times,
     robust_cholesky,
 )
 from stmcts.kernels import axis_kernel, lower_blocks, mean_grid, se_kernel, se_kernel_lower, sq_dist  # noqa: F401
@@ -172,7 +178,7 @@ class GaussianProcess:
             scale = 1.0
         return mean, scale
 
-    def fit(self, X: np.ndarray, y: np.ndarray, optimize: bool = False) -> "GaussianProcess":
+    def fit(self, X: np.ndarray, y: np.ndarray, optimize: bool = False) -> GaussianProcess:
         """Condition on data X (n, 2) [m], y (n,); with ``optimize`` refit θ first (warm start)."""
         X, y = _as_data(X, y)
         self.X_ = X
@@ -181,7 +187,7 @@ class GaussianProcess:
             self._factorise()
         return self
 
-    def update(self, X: np.ndarray, y: np.ndarray) -> "GaussianProcess":
+    def update(self, X: np.ndarray, y: np.ndarray) -> GaussianProcess:
         """Add observations X (m, 2), y (m,) with the hyperparameters kept: the same model as
         :meth:`fit` on all the data, but the Cholesky factor (and, once asked for, its inverse)
         grows by one block, O(n² m), instead of being refactorised, O(n³).

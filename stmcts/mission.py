@@ -10,8 +10,8 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -25,7 +25,6 @@ from stmcts.world.forecast import ForecastCurrent
 from stmcts.world.grid import Grid, rmse
 from stmcts.world.sensor import Sensor
 from stmcts.world.streams import STREAM_FORECAST, STREAM_PLANNER, STREAM_SENSOR, spawn_streams
-
 
 logger = logging.getLogger("stmcts")
 
@@ -43,7 +42,7 @@ class MissionLog:
     samples: list[dict] = field(default_factory=list)
     snapshots: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
     grid: Grid | None = None
-    time_budget: "TimeBudget | None" = None  # the planner's plan() against its time_budget_ms, if it has one
+    time_budget: TimeBudget | None = None  # the planner's plan() against its time_budget_ms, if it has one
 
 
 @dataclass
@@ -58,7 +57,7 @@ class TimeBudget:
     longest_ms: float = 0.0
 
     @classmethod
-    def of(cls, planner) -> "TimeBudget | None":
+    def of(cls, planner) -> TimeBudget | None:
         b = getattr(planner, "time_budget_ms", None)
         ok = isinstance(b, (int, float)) and not isinstance(b, bool) and math.isfinite(b) and b >= 0
         return cls(float(b)) if ok else None

@@ -13,8 +13,8 @@ Two predictors:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from enum import StrEnum
-from typing import Callable
 
 import numpy as np
 

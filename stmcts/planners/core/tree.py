@@ -19,14 +19,29 @@ import numpy as np
 
 from stmcts.planners.core.arrays import ZERO, draw, filled, ints, shuffle, widen
 from stmcts.planners.core.arv import (
-    arv_of, chain, cost, extend_block, interest_arv, keep_factors, posterior_block, project, schur_after,
+    arv_of,
+    chain,
+    cost,
+    extend_block,
+    interest_arv,
+    keep_factors,
+    posterior_block,
+    project,
+    schur_after,
 )
 from stmcts.planners.core.fronts import front2, scaled_means, snap, spans, top
 from stmcts.planners.core.geometry import end_pose, hotspot_mean, nonzero, outside_box, place, valid_primitives
 from stmcts.planners.core.jit import entry, inline
 from stmcts.planners.core.packs import new_tree
 from stmcts.planners.core.rules import (
-    BEST_MEAN, MOST_VISITED, UCB1, final_best_mean, final_most_visited, final_pareto_front, pareto_ucb, ucb1,
+    BEST_MEAN,
+    MOST_VISITED,
+    UCB1,
+    final_best_mean,
+    final_most_visited,
+    final_pareto_front,
+    pareto_ucb,
+    ucb1,
 )
 
 NAN = np.nan
