@@ -151,6 +151,13 @@ def nlpd(truth: np.ndarray, mean: np.ndarray, var: np.ndarray) -> float:
     return float(np.mean(0.5 * np.log(2.0 * np.pi * var) + 0.5 * (truth - mean) ** 2 / var))
 
 
+def velocity_error(forecast, current, t: int, at: np.ndarray) -> float:
+    """|v̂(t, x) − v(t, x)| [m per step] at the point x (2,): the velocity the planners are given
+    (the forecast) against the true current's, there (evaluation only: no part sees it)."""
+    x = np.asarray(at, dtype=float).reshape(1, 2)
+    return float(np.linalg.norm(np.asarray(forecast(t, x), dtype=float).reshape(2) - np.asarray(current(t, x), dtype=float).reshape(2)))
+
+
 def _recover(library: PrimitiveLibrary, pose: np.ndarray, lo: float, hi: float, divisions: int) -> np.ndarray:
     """Turn in place by 2π/divisions until some primitive is valid."""
     for k in range(1, divisions + 1):
@@ -270,11 +277,12 @@ def run_mission(
         truth = truth_field.density(state, grid_pts)
         centres = truth_field.centres(state)
         which, distance = nearest(centres, pose)
+        forecast_error = velocity_error(forecast, current, t, centres[which])
         every = {f"hotspot{k}_{c}": float(centres[k, j]) for k in range(centres.shape[0]) for j, c in enumerate("xy")}
         log.metrics.append(
             dict(
                 planner=label, seed=cfg.seed, step=t, rmse=rmse(estimate, truth), nlpd=nlpd(truth, estimate, variance),
-                distance=distance, nearest_hotspot=which, lost=not in_range(truth_field, state, pose, cfg.sensor.noise_std),
+                distance=distance, forecast_error=forecast_error, nearest_hotspot=which, lost=not in_range(truth_field, state, pose, cfg.sensor.noise_std),
                 relocated=relocated,
                 robot_x=pose[0], robot_y=pose[1], robot_heading=pose[2],
                 hotspot_x=float(centres[which, 0]), hotspot_y=float(centres[which, 1]),

@@ -21,6 +21,12 @@ The posterior at step t is a GP over the plane whose data are the transported sa
 look-ahead with this model transports them further (:meth:`TransportModel.ahead`), so the shift
 to the present is applied once, by the model, and the look-ahead's shift once more, by the same
 transport.
+
+The age noise above treats each sample's displacement error as its own. Samples carried through
+the same steps were carried by the same forecast, so their errors are shared (wholly, for
+``bias``), and a model that treats them as independent is overconfident about where the hotspot
+is. ``displacement=correlated`` replaces the age noise by the expected SE kernel over the errors'
+joint law (:mod:`stmcts.models.displacement`).
 """
 
 from __future__ import annotations
@@ -31,8 +37,12 @@ from dataclasses import dataclass
 import numpy as np
 from stmcts.components import check
 from stmcts.gp import CholeskyFactor, Posterior, se_kernel, se_kernel_lower
+from stmcts.models.displacement import (Displacement, DisplacedPosterior, age_table, blur_from_covariance,
+                                        cell_index, error_correlation, expected_kernel_matrix, expected_se,
+                                        pair_blur, shared_cells)
 from stmcts.models.protocol import ModelContext
 from stmcts.models.samples import Samples
+from stmcts.gp import sq_dist
 
 MAX_MEMORY = 10_000  # steps
 
@@ -77,10 +87,15 @@ class TransportModel:
     #: [steps] of samples held at a step's first decision: a sample taken at step t_i is dropped when
     #: step t_i + memory + 1 begins, so memory=1 holds the last step's, as the window's 5 actions do
     memory: int = 30
+    #: independent: each sample's displacement error as its own noise (the age noise); correlated:
+    #: the expected kernel with the errors shared between samples (stmcts.models.displacement)
+    displacement: str = "independent"
 
     def __post_init__(self) -> None:
         check(isinstance(self.memory, int) and 1 <= self.memory <= MAX_MEMORY, "memory", self.memory,
               f"an integer in [1, {MAX_MEMORY}]")
+        check(self.displacement in tuple(Displacement), "displacement", self.displacement,
+              "'independent' or 'correlated'")
 
     def reset(self, ctx: ModelContext) -> None:
         self.ctx = ctx
@@ -89,6 +104,11 @@ class TransportModel:
         self.s = Samples(gp.normalize_y)  # positions carried to step self._now
         self._now = 0
         self._post: Posterior | None = None
+        self._moves: list[np.ndarray] = []  # the held samples' mean displacement of each step carried, newest last
+        self._ids = np.zeros(0, dtype=np.int64)  # each held sample's number, in the order of self.s
+        self._next_id = 0
+        self._visits: list[tuple[int, np.ndarray, np.ndarray]] = []  # (step, ids, cells) carried, `cell` only
+        self._blurs = None  # (step, n, what _blur returned): the held samples' blur, kept within a step
 
     # ------------------------------------------------------------------------------------------
     def _extra_noise(self, ages: np.ndarray) -> np.ndarray:
@@ -104,10 +124,21 @@ class TransportModel:
         """Carry every sample to step t and drop the ones older than `memory`."""
         s = self.s
         while self._now < t:
+            if s.n and self._correlated and self._cells is not None:
+                self._visits.append((self._now, self._ids.copy(), cell_index(*self._cells, s.X)))
+                del self._visits[: -self.memory]
             if s.n:
-                s.X = s.X + self.ctx.forecast(self._now, s.X)
+                v = self.ctx.forecast(self._now, s.X)
+                s.X = s.X + v
+                self._moves.append(v.mean(axis=0))
+                del self._moves[: -self.memory]
+            else:
+                self._moves.append(np.zeros(2))
+                del self._moves[: -self.memory]
             self._now += 1
-            s.keep(self._now - s.t <= self.memory)
+            kept = self._now - s.t <= self.memory
+            self._ids = self._ids[kept]
+            s.keep(kept)
             s.invalidate()
             self._post = None
 
@@ -121,13 +152,89 @@ class TransportModel:
         if s.L is not None:  # new samples are fresh (age 0): grow the factor, O(n² m)
             K_nn = se_kernel(X, X, self.lengthscale, self.signal_var)
             K_nn[np.diag_indices_from(K_nn)] += self.noise_var
-            K_on = se_kernel(s.X, X, self.lengthscale, self.signal_var)
+            if self._correlated:  # a fresh sample has no error: the old one's own blur only
+                K_on = expected_se(sq_dist(s.X, X), self._blur()[0][:, None], self.lengthscale, self.signal_var)
+            else:
+                K_on = se_kernel(s.X, X, self.lengthscale, self.signal_var)
         s.append(X, y, t, K_on, K_nn)
+        self._ids = np.concatenate([self._ids, self._next_id + np.arange(X.shape[0])])
+        self._next_id += X.shape[0]
         self._post = None
+
+    @property
+    def _correlated(self) -> bool:
+        return self.displacement == Displacement.correlated
+
+    def _error_law(self):
+        """(σ², r, ρ) of the forecast's error (stmcts.world.forecast), None for a perfect one."""
+        f = self.ctx.forecast
+        std = float(getattr(f, "noise_std", 0.0))
+        if std == 0.0:
+            return None
+        grid = getattr(f, "grid", None)
+        r = error_correlation(str(getattr(f, "kind", "field")), float(getattr(f, "lengthscale", 30.0)),
+                              float(getattr(grid, "spacing", 1.0)))
+        return std * std, r, float(getattr(f, "persistence", 0.0))
+
+    @property
+    def _cells(self) -> tuple[float, float, int] | None:
+        """(lo, spacing, cells a side) of the forecast's grid when its error is ``cell``."""
+        f = self.ctx.forecast
+        grid = getattr(f, "grid", None)
+        if str(getattr(f, "kind", "")) != "cell" or grid is None:
+            return None
+        return float(grid.lo), float(grid.spacing), int(grid.shape[0])
+
+    def _blur(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """(Σ_i (n,), a function giving S (n, n), or None) [m² per component] of the held samples:
+        their own displacement variance and Var(ε_i − ε_j) (stmcts.models.displacement), at step
+        self._now. Kept until the step or the samples change (an action's fresh samples add none)."""
+        s = self.s
+        law = self._error_law()
+        if law is None or s.n == 0:
+            return np.zeros(s.n), None
+        if self._blurs is not None and self._blurs[:2] == (self._now, s.n):
+            return self._blurs[2]
+        var, r, rho = law
+        if self._cells is not None:
+            steps, samples, cells = [], [], []
+            for k, ids, c in self._visits:
+                pos = np.minimum(np.searchsorted(self._ids, ids), max(s.n - 1, 0))
+                held = self._ids[pos] == ids
+                samples.append(pos[held])
+                cells.append(c[held])
+                steps.append(np.full(int(held.sum()), k))
+            M = shared_cells(np.concatenate(samples or [np.zeros(0, np.intp)]),
+                             np.concatenate(steps or [np.zeros(0, np.intp)]),
+                             np.concatenate(cells or [np.zeros(0, np.intp)]), s.n, rho)
+            out = var * np.diag(M).copy(), (lambda: blur_from_covariance(M, var))
+        else:
+            ages = (self._now - s.t).astype(np.intp)
+            moves = np.array(self._moves[::-1]).reshape(-1, 2)  # row 0: the last step carried
+            path = -np.cumsum(moves, axis=0)  # the mean position at each step's start, relative to now
+            table = age_table(path, rho, r)
+            X = s.X
+            out = var * table[ages, ages], (lambda: pair_blur(X, ages, table, r, var))
+        self._blurs = (self._now, s.n, out)
+        return out
+
+    def _at_correlated(self) -> Posterior:
+        s = self.s
+        own, pairs = self._blur()
+        if s.L is None:
+            S = pairs() if pairs is not None else np.zeros((s.n, s.n))
+            K = expected_kernel_matrix(s.X, S, self.lengthscale, self.signal_var)
+            K[np.diag_indices_from(K)] += self.noise_var
+            s.factorise(K)
+        scale, alpha, lml = s.solve()
+        return DisplacedPosterior(s.X, alpha, s.L, own, self.lengthscale, self.signal_var, self.noise_var, scale, lml,
+                                  y=s.y)
 
     def at(self, t: int) -> Posterior:
         self._advance(t)
         s = self.s
+        if self._post is None and self._correlated:
+            self._post = self._at_correlated()
         if self._post is None:
             if s.L is None:
                 K = se_kernel_lower(s.X, self.lengthscale, self.signal_var)  # the triangle the factorisation reads
@@ -148,10 +255,13 @@ class TransportModel:
         the fraction of that step's velocity."""
         post = self.at(t)
         X, k, left = post.X_, t, float(steps)
+        moved = post.moved if isinstance(post, DisplacedPosterior) else None
         while left > 1e-9 and X.shape[0]:
             frac = min(1.0, left)
             v = self.ctx.forecast(k, X)
             X = X + (v if frac == 1.0 else frac * v)
             k, left = k + 1, left - frac
+        if moved is not None:
+            return moved(X)
         return Posterior(X, post.beta_, post.factor(), post.lengthscale, post.signal_var, post.noise_var,
                          post.y_scale_, post.log_marginal_likelihood(), post.data_noise_, y=post.y_obs_)
