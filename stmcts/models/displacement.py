@@ -70,7 +70,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from stmcts.gp import CholeskyFactor, Posterior, lower_solve, sq_dist
+from stmcts.gp import Posterior, lower_solve, robust_cholesky, se_kernel, sq_dist
 
 
 class Displacement(StrEnum):
@@ -171,16 +171,68 @@ def _axis_factor(axis: np.ndarray, x: np.ndarray, width2: np.ndarray) -> np.ndar
 PRIOR_VARIANCE_TOL = 1e-8
 
 
+class BlurredFactor:
+    """The factor the search's ARV takes (:class:`stmcts.gp.CholeskyFactor`'s methods) for a
+    DisplacedPosterior: ``times(B)`` is L⁻¹ k̃ for B = k(X, ·), the plain SE kernel of the data
+    with some points, which is what every caller passes (the anchors of
+    :func:`stmcts.rewards.compress` and :class:`stmcts.rewards.AnchorProducts`). The blurred
+    kernel is a function of the plain one entry by entry, k̃ = σ_f² a (k/σ_f²)^a with
+    a = l²/(l² + s²), since exp(−d²/2(l² + s²)) = exp(−d²/2l²)^a; so the search conditions on
+    the data with their blurred cross-covariance exactly, as the metrics do (where the plain
+    kernel underflows, beyond 38 length scales, the blurred one is taken as 0 too).
+
+    ``dense()`` must be a matrix, F k linear in k, which k̃ is not: for the few samples the
+    search conditions on without anchors it is F = L_a⁻¹ diag(a), L_a the factor of
+    diag(a) K diag(a) + diag(σ_f²(1 − a²)) + σ_n² I, the GP in which datum i is a_i f(x̂_i) plus an
+    independent error of the variance the blur leaves (valid, so the ARV's variances stay ≥ 0,
+    and the blur's amplitude kept, not its width)."""
+
+    def __init__(self, L: np.ndarray, amp: np.ndarray, X: np.ndarray, lengthscale: float, signal_var: float,
+                 noise_var: float):
+        self.L, self.w = L, amp
+        self._X, self._l, self._sf2, self._noise = X, float(lengthscale), float(signal_var), float(noise_var)
+        self._dense: np.ndarray | None = None
+
+    def _blurred(self, B: np.ndarray, lo: int = 0) -> np.ndarray:
+        a = self.w[lo : lo + B.shape[0]]
+        a = a if B.ndim == 1 else a[:, None]
+        return self._sf2 * a * np.power(np.maximum(B, 0.0) / self._sf2, a)
+
+    def times(self, B: np.ndarray) -> np.ndarray:
+        return lower_solve(self.L, self._blurred(np.asarray(B, dtype=float)))
+
+    def rows(self, i0: int, B: np.ndarray, top: np.ndarray) -> np.ndarray:
+        L = self.L
+        return lower_solve(L[i0:, i0:], self._blurred(np.asarray(B[i0:], dtype=float), i0) - L[i0:, :i0] @ top)
+
+    def signature(self, n: int) -> np.ndarray:
+        if not n:
+            return np.zeros(0)
+        return np.concatenate([np.array(self.L[n - 1, :n]), self.w[:n]])
+
+    def dense(self) -> np.ndarray:
+        if self._dense is None:
+            n = self.L.shape[0]
+            if n:
+                a = self.w
+                K = a[:, None] * se_kernel(self._X, self._X, self._l, self._sf2) * a[None, :]
+                K[np.diag_indices(n)] = self._sf2 + self._noise  # a² σ_f² + σ_f² (1 − a²) + σ_n²
+                La = robust_cholesky(K)
+                self._dense = lower_solve(La, np.diag(a))
+            else:
+                self._dense = np.zeros((0, 0))
+        return self._dense
+
+
 class DisplacedPosterior(Posterior):
     """The transport model's posterior with correlated displacement errors: data at the carried
     positions X (n, 2), each with its own blur s_i² = Σ_i (n,) [m²], kernel matrix K̃ = L Lᵀ
     (noise included) and α = K̃⁻¹ y / y_scale. Its mean and variance use the blurred
     cross-covariance k̃_i(x) = σ_f² a_i exp(−|x − X_i|²/2(l² + s_i²)), a_i = l²/(l² + s_i²), exactly.
 
-    What the compiled search reads of a posterior is a plain SE cross-covariance with
-    ``X_``, ``factor()`` and ``lengthscale`` (the ARV): there the factor is F = L⁻¹ diag(a), so the
-    ARV sees each datum's blur in its amplitude a_i but not in its width (the space-time model's
-    weights enter the same way)."""
+    The search's ARV takes the data's cross-covariance through ``factor()``, a
+    :class:`BlurredFactor`: exactly k̃ where it conditions through anchors, the blur's amplitude
+    only for the few samples it conditions on directly."""
 
     def __init__(self, X, alpha, L, blur, lengthscale, signal_var, noise_var, y_scale, lml, y=None):
         self.L_ = L
@@ -189,8 +241,10 @@ class DisplacedPosterior(Posterior):
         self.amp_ = l2 / (l2 + self.blur_)
         self.width2_ = l2 + self.blur_
         self.alpha_ = np.asarray(alpha, dtype=float)
-        super().__init__(X, self.alpha_ * self.amp_, CholeskyFactor(L, self.amp_), lengthscale, signal_var, noise_var,
-                         y_scale, lml, np.full(self.blur_.shape, float(noise_var)), y=y)
+        X = np.asarray(X, dtype=float).reshape(-1, 2)
+        super().__init__(X, self.alpha_ * self.amp_, BlurredFactor(L, self.amp_, X, lengthscale, signal_var, noise_var),
+                         lengthscale, signal_var, noise_var, y_scale, lml, np.full(self.blur_.shape, float(noise_var)),
+                         y=y)
 
     def moved(self, X: np.ndarray) -> "DisplacedPosterior":
         """The same posterior with its data at X (the look-ahead carries them further)."""

@@ -217,3 +217,24 @@ def test_grown_factor_and_grid_methods_agree_with_direct_ones(error):
 def test_displacement_is_checked():
     with pytest.raises(ConfigError):
         TransportModel(displacement="shared")
+
+
+def test_the_searchs_factor_gives_the_blurred_cross_covariance():
+    """BlurredFactor.times(k(X, Z)) is L⁻¹ k̃(X, Z); its rows agree with times; dense() is a valid
+    GP's (explained variance within the prior), as is the anchors' compression."""
+    from stmcts.rewards import compress
+
+    fc = ForecastCurrent(RotatingUniformCurrent(), Grid(-75, 75, 2.5), np.random.SeedSequence(4), 2.0, "bias", 30.0, 0.9)
+    _, post = fitted("correlated", fc, transects((0, 2, 4, 6)), 8)
+    Z = np.random.default_rng(2).uniform(-40, 0, (30, 2))
+    F = post.factor()
+    B = se_kernel(post.X_, Z, ELL, SF2)
+    assert np.allclose(F.times(B), lower_solve(post.L_, post.cross(Z)), rtol=0, atol=1e-12)
+    top = F.times(B)[:40]
+    assert np.allclose(F.rows(40, B, top), F.times(B)[40:], rtol=0, atol=1e-10)
+    V = F.dense() @ B
+    assert np.all(np.einsum("ij,ij->j", V, V) <= SF2 + 1e-12)
+    Zc, R = compress(post, Z.mean(axis=0))
+    W = R @ se_kernel(Zc, Z, ELL, SF2)
+    exact = np.einsum("ij,ij->j", F.times(B), F.times(B))
+    assert np.allclose(np.einsum("ij,ij->j", W, W), exact, atol=1e-4)
