@@ -132,10 +132,15 @@ def age_table(path: np.ndarray, rho: float, r) -> np.ndarray:
     return 0.5 * (T + T.T)  # symmetric to the last bit (the two cumsums round differently)
 
 
-def pair_blur(X: np.ndarray, ages: np.ndarray, table: np.ndarray, r, var: float) -> np.ndarray:
+def pair_blur(d2: np.ndarray, ages: np.ndarray, table: np.ndarray, kind: str, lengthscale: float,
+              var: float) -> np.ndarray:
     """S (n, n) [m², per component]: Var(ε_i − ε_j) = σ² (T_ii + T_jj − 2 r(d_ij) T_ij) for samples
-    at X (n, 2) [m] of ages (n,) [steps] (module docstring); 0 on the diagonal."""
-    return blur_from_covariance(r(X[:, None, :] - X[None, :, :]) * table[np.ix_(ages, ages)], var)
+    |d_ij|² = d2 (n, n) [m²] apart, of ages (n,) [steps] (module docstring); 0 on the diagonal.
+    ``bias`` and ``field`` only (``cell``: :func:`shared_cells`)."""
+    M = table[np.ix_(ages, ages)]
+    if str(kind) != "bias":  # field: r(d) = exp(−d²/2L²)
+        M *= np.exp(-0.5 * d2 / (float(lengthscale) ** 2))
+    return blur_from_covariance(M, var)
 
 
 def blur_from_covariance(M: np.ndarray, var: float) -> np.ndarray:
@@ -154,9 +159,10 @@ def expected_se(d2: np.ndarray, s2: np.ndarray, lengthscale: float, signal_var: 
     return signal_var * (l2 / w) * np.exp(-0.5 * d2 / w)
 
 
-def expected_kernel_matrix(X: np.ndarray, S: np.ndarray, lengthscale: float, signal_var: float) -> np.ndarray:
-    """K̃ (n, n) of the samples at X (n, 2) with pair blurs S (n, n) [m²] (:func:`pair_blur`)."""
-    return expected_se(sq_dist(X, X), S, lengthscale, signal_var)
+def expected_kernel_matrix(d2: np.ndarray, S: np.ndarray, lengthscale: float, signal_var: float) -> np.ndarray:
+    """K̃ (n, n) of samples |d_ij|² = d2 (n, n) [m²] apart with pair blurs S (n, n) [m²]
+    (:func:`pair_blur`)."""
+    return expected_se(d2, S, lengthscale, signal_var)
 
 
 def _axis_factor(axis: np.ndarray, x: np.ndarray, width2: np.ndarray) -> np.ndarray:

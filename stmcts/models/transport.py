@@ -186,7 +186,8 @@ class TransportModel:
         return float(grid.lo), float(grid.spacing), int(grid.shape[0])
 
     def _blur(self) -> tuple[np.ndarray, np.ndarray | None]:
-        """(Σ_i (n,), a function giving S (n, n), or None) [m² per component] of the held samples:
+        """(Σ_i (n,), a function of the squared distances (n, n) giving S (n, n), or None) [m² per
+        component] of the held samples:
         their own displacement variance and Var(ε_i − ε_j) (stmcts.models.displacement), at step
         self._now. Kept until the step or the samples change (an action's fresh samples add none)."""
         s = self.s
@@ -207,14 +208,14 @@ class TransportModel:
             M = shared_cells(np.concatenate(samples or [np.zeros(0, np.intp)]),
                              np.concatenate(steps or [np.zeros(0, np.intp)]),
                              np.concatenate(cells or [np.zeros(0, np.intp)]), s.n, rho)
-            out = var * np.diag(M).copy(), (lambda: blur_from_covariance(M, var))
+            out = var * np.diag(M).copy(), (lambda d2: blur_from_covariance(M, var))
         else:
             ages = (self._now - s.t).astype(np.intp)
             moves = np.array(self._moves[::-1]).reshape(-1, 2)  # row 0: the last step carried
             path = -np.cumsum(moves, axis=0)  # the mean position at each step's start, relative to now
             table = age_table(path, rho, r)
-            X = s.X
-            out = var * table[ages, ages], (lambda: pair_blur(X, ages, table, r, var))
+            kind, L = str(getattr(self.ctx.forecast, "kind", "field")), float(getattr(self.ctx.forecast, "lengthscale", 30.0))
+            out = var * table[ages, ages], (lambda d2: pair_blur(d2, ages, table, kind, L, var))
         self._blurs = (self._now, s.n, out)
         return out
 
@@ -222,8 +223,9 @@ class TransportModel:
         s = self.s
         own, pairs = self._blur()
         if s.L is None:
-            S = pairs() if pairs is not None else np.zeros((s.n, s.n))
-            K = expected_kernel_matrix(s.X, S, self.lengthscale, self.signal_var)
+            d2 = sq_dist(s.X, s.X)
+            S = pairs(d2) if pairs is not None else np.zeros((s.n, s.n))
+            K = expected_kernel_matrix(d2, S, self.lengthscale, self.signal_var)
             K[np.diag_indices_from(K)] += self.noise_var
             s.factorise(K)
         scale, alpha, lml = s.solve()
