@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from stmcts.components import ConfigError, build, check, finite, nonnegative, part_code, positive, speed
+from stmcts.correction import Correction
 from stmcts.world.forecast import ForecastError
 
 __all__ = ["Config", "ConfigError", "to_config", "validate"]
@@ -33,6 +34,7 @@ class ForecastKind(StrEnum):
 
 MAX_GRID_CELLS = 4_000_000  # cells of the evaluation grid (2,001²): each field on it is 32 MB
 MAX_SAMPLES_PER_PRIMITIVE = 200
+MAX_CORRECTION_MEMORY = 1_000  # [steps]
 MAX_BLOCK_BYTES = 512 * 2**20  # the planner's table of kernel blocks between primitives
 
 
@@ -70,12 +72,18 @@ class ForecastConfig:
     # e.g. a NetCDF forecast: stmcts.world.netcdf.FileCurrent) plus the error above
     kind: ForecastKind = ForecastKind.truth
     file: Any = None
+    # none: the forecast as given (the paper's); bias: less its uniform bias, estimated each step
+    # from the robot's own samples (stmcts/correction.py), for the model and the look-ahead
+    correction: Correction = Correction.none
+    correction_memory: int = 8  # [steps] of samples the bias is estimated from
 
     def __post_init__(self) -> None:
         speed("forecast.noise_std", self.noise_std, zero=True)
         positive("forecast.error_lengthscale", self.error_lengthscale)
         p = self.error_persistence
         check(finite(p) and 0 <= p < 1, "forecast.error_persistence", p, "a number in [0, 1)")
+        m = self.correction_memory
+        check(2 <= m <= MAX_CORRECTION_MEMORY, "forecast.correction_memory", m, f"an integer in [2, {MAX_CORRECTION_MEMORY}]")
         if self.kind is ForecastKind.file:
             check(self.file is not None, "forecast.file", None, "a current node (_target_ and its keys) with forecast.kind=file")
 

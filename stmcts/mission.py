@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stmcts.config import Config, GPConfig, build_current, build_field, build_forecast_base, build_model, build_planner
+from stmcts.correction import corrected
 from stmcts.gp import Bounds, GaussianProcess
 from stmcts.models.protocol import ModelContext, checked_data_time
 from stmcts.planners.protocol import PlannerContext, View, checked
@@ -204,7 +205,10 @@ def run_mission(
     planner_rng = np.random.Generator(np.random.PCG64(ss[STREAM_PLANNER]))
     current = build_current(cfg)
     truth_field = build_field(cfg)
-    forecast = make_forecast(cfg, build_forecast_base(cfg, current), grid, ss[STREAM_FORECAST])
+    given = make_forecast(cfg, build_forecast_base(cfg, current), grid, ss[STREAM_FORECAST])
+    forecast = corrected(given, cfg.forecast.correction, cfg.forecast.correction_memory, cfg.gp.lengthscale,
+                         cfg.gp.signal_var, cfg.gp.noise_var)  # what the model and the planners use
+    learns = forecast is not given
     sensor = Sensor(cfg.sensor.noise_std, ss[STREAM_SENSOR])
     library = make_library(cfg)
     planner = build_planner(cfg)
@@ -259,6 +263,8 @@ def run_mission(
                 pose = library.end_pose(pose, k)
             y = sensor.observe(truth_field.density(state, X), t, s)
             model.observe(X, y, t)
+            if learns:  # revises its estimate of the error with these samples
+                forecast.observe(X, y, t)
             peak = decision.field_peak or (np.nan, np.nan)
             log.trajectory.append(
                 dict(
