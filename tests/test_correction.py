@@ -1,0 +1,157 @@
+"""forecast.correction=bias (stmcts/correction.py): the likelihood of a shift against
+scikit-learn's GP, the grid posterior against a dense grid, the filter on a toy with a known
+error, and the runs it must not change."""
+
+import numpy as np
+import pytest
+
+from stmcts.config import Config, ForecastConfig, MissionConfig
+from stmcts.correction import BiasCorrectedForecast, Correction, corrected, shift_log_likelihood, shift_posterior
+from stmcts.mission import run_mission
+from stmcts.planners.mpts import MPTS
+
+L, SF2, SN2 = 10.0, 1.0, 0.01
+
+
+def blob_samples(rng, centre, n):
+    """n samples of exp(−|x − c|²/2·8²) on a short transect near c."""
+    a = rng.uniform(0, np.pi)
+    X = centre + rng.uniform(-6, 6, 2) + np.outer(np.linspace(-2.5, 2.5, n), [np.cos(a), np.sin(a)])
+    return X, np.exp(-0.5 * np.sum((X - centre) ** 2, axis=1) / 64.0) + 0.01 * rng.standard_normal(n)
+
+
+def test_shift_likelihood_is_the_gp_marginal_likelihood():
+    """Differences between shifts equal scikit-learn's log marginal likelihood of the GP on the
+    newest samples and the older ones moved by the shift (fixed kernel, no normalisation)."""
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+    rng = np.random.default_rng(0)
+    new, y_new = blob_samples(rng, np.zeros(2), 7)
+    old, y_old = blob_samples(rng, np.array([3.0, -2.0]), 15)
+    shifts = rng.normal(0, 3, (6, 2))
+    ours = shift_log_likelihood(new, y_new, old, y_old, shifts, L, SF2, SN2)
+    kernel = ConstantKernel(SF2, "fixed") * RBF(L, "fixed") + WhiteKernel(SN2, "fixed")
+    ref = []
+    for e in shifts:
+        gp = GaussianProcessRegressor(kernel, optimizer=None, normalize_y=False)
+        gp.fit(np.vstack([new, old - e]), np.concatenate([y_new, y_old]))
+        ref.append(gp.log_marginal_likelihood_value_)
+    assert np.allclose(ours - ours[0], np.array(ref) - ref[0], atol=1e-8)
+
+
+def test_grid_posterior_matches_a_dense_grid():
+    """The two-grid posterior's mean and std equal a 301² grid's over ±5 prior stds."""
+    rng = np.random.default_rng(1)
+    truth = np.array([1.2, -0.7])
+    new, y_new = blob_samples(rng, np.zeros(2), 12)
+    old, y_old = blob_samples(rng, np.array([1.0, 1.0]), 30)
+    old = old + truth  # carried too far by the error: the water sits at old − truth
+    prior_mean, prior_cov = np.array([0.3, 0.0]), np.diag([1.5, 1.0])
+    mean, cov = shift_posterior(new, y_new, old, y_old, prior_mean, prior_cov, L, SF2, SN2)
+    axis = np.linspace(-5, 5, 301)
+    E = np.stack(np.meshgrid(axis * np.sqrt(1.5) + 0.3, axis, indexing="ij"), axis=-1).reshape(-1, 2)
+    R = E - prior_mean
+    logp = np.concatenate([shift_log_likelihood(new, y_new, old, y_old, E[i:i + 3000], L, SF2, SN2)
+                           for i in range(0, len(E), 3000)])
+    logp -= 0.5 * np.einsum("ai,ij,aj->a", R, np.linalg.inv(prior_cov), R)
+    w = np.exp(logp - logp.max())
+    w /= w.sum()
+    ref_mean = w @ E
+    ref_cov = ((E - ref_mean) * w[:, None]).T @ (E - ref_mean)
+    ref_std = np.sqrt(np.diag(ref_cov))
+    assert np.all(np.abs(mean - ref_mean) < 0.1 * ref_std), (mean, ref_mean, ref_std)
+    assert np.allclose(np.sqrt(np.diag(cov)), ref_std, rtol=0.25)
+
+
+class UniformForecast:
+    """v + e_t: a uniform current and an AR(1) bias e_t of std sigma, persistence rho."""
+
+    kind, lengthscale, grid = "bias", 30.0, None
+
+    def __init__(self, v, sigma, rho, steps, seed):
+        rng = np.random.default_rng(seed)
+        self.v, self.noise_std, self.persistence = np.asarray(v, dtype=float), sigma, rho
+        e = [sigma * rng.standard_normal(2)]
+        for _ in range(steps):
+            e.append(rho * e[-1] + np.sqrt(1 - rho**2) * sigma * rng.standard_normal(2))
+        self.e = np.array(e)
+
+    def __call__(self, t, xy):
+        return np.tile(self.v + self.e[t], (np.asarray(xy).reshape(-1, 2).shape[0], 1))
+
+
+def track(forecast, steps, seed, actions=3):
+    """A robot sampling a blob carried by the true current v, three transects a step; returns the
+    corrected forecast's error |b̂(t) − e_t| and the uncorrected |e_t| at each step's end."""
+    rng = np.random.default_rng(seed)
+    c, fixed, raw = np.zeros(2), [], []
+    for t in range(steps):
+        for _ in range(actions):
+            X, y = blob_samples(rng, c, 6)
+            forecast.observe(X, y, t)
+        fixed.append(np.linalg.norm(forecast.bias(t) - forecast.base.e[t]))
+        raw.append(np.linalg.norm(forecast.base.e[t]))
+        c = c + forecast.base.v  # the water moves with the truth; the forecast adds e_t
+    return np.array(fixed), np.array(raw)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_filter_learns_a_persistent_bias(seed):
+    """Under ρ = 0.9 the corrected velocity errs, after step 10, within 20% of the best any
+    predictor can do, ρ e_{t−1} with e_{t−1} known (the AR(1) innovation is unknowable), and the
+    step errors' estimates are within 0.4 σ on average."""
+    base = UniformForecast([1.0, 0.5], 2.0, 0.9, 40, seed)
+    f = BiasCorrectedForecast(base, 8, L, SF2, SN2)
+    fixed, raw = track(f, 40, seed)
+    floor = np.array([np.linalg.norm(0.9 * base.e[t - 1] - base.e[t]) for t in range(10, 40)])
+    assert fixed[10:].mean() < 1.2 * floor.mean(), (fixed[10:].mean(), floor.mean(), raw[10:].mean())
+    assert np.mean([np.linalg.norm(f.errors[k] - base.e[k]) for k in f.errors]) < 0.4 * 2.0
+
+
+def test_no_persistence_predicts_no_error_ahead():
+    """With ρ = 0 the past steps' errors are estimated, and the steps to come are left alone."""
+    base = UniformForecast([1.0, 0.5], 2.0, 0.0, 20, 3)
+    f = BiasCorrectedForecast(base, 8, L, SF2, SN2)
+    track(f, 12, 3)
+    assert np.linalg.norm(f.errors[10]) > 0.0
+    assert np.array_equal(f.bias(11), np.zeros(2)) and np.array_equal(f.bias(15), np.zeros(2))
+
+
+def test_none_is_the_forecast_itself():
+    base = UniformForecast([1.0, 0.5], 2.0, 0.9, 5, 0)
+    assert corrected(base, "none", 8, L, SF2, SN2) is base
+    assert isinstance(corrected(base, Correction.bias, 8, L, SF2, SN2), BiasCorrectedForecast)
+
+
+def test_a_perfect_forecast_is_left_as_it_is():
+    """At forecast.noise_std=0 the correction changes nothing: the same mission, bit for bit."""
+
+    def metrics(correction):
+        cfg = Config(seed=4, mission=MissionConfig(steps=4, actions_per_step=2), planner=MPTS(iterations=20),
+                     forecast=ForecastConfig(noise_std=0.0, correction=correction))
+        return [{k: v for k, v in r.items() if k != "plan_seconds"} for r in run_mission(cfg).metrics]
+
+    assert metrics("bias") == metrics("none")
+
+
+def test_the_correction_lowers_the_missions_forecast_error():
+    """A short mission under a persistent bias: the corrected forecast errs less from step 5 on."""
+
+    def error(correction):
+        cfg = Config(seed=0, mission=MissionConfig(steps=14), planner=MPTS(iterations=50),
+                     forecast=ForecastConfig(noise_std=2.0, error="bias", error_persistence=0.9, correction=correction))
+        return np.mean([r["forecast_error"] for r in run_mission(cfg).metrics[5:]])
+
+    assert error("bias") < 0.8 * error("none")
+
+
+@pytest.mark.parametrize("override, needle", [
+    ("forecast.correction=kalman", "forecast.correction=kalman: Invalid value 'kalman', expected one of [none, bias]"),
+    ("forecast.correction_memory=1", "forecast.correction_memory=1 is not allowed: an integer in [2, 1000]"),
+])
+def test_bad_correction_keys_are_one_line(cli, tmp_path, override, needle):
+    r = cli(["run", override])
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and needle in lines[0], r.stderr
+    assert not (tmp_path / "outputs").exists()
