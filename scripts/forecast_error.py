@@ -1,7 +1,9 @@
 #!/usr/bin/env python
-"""How far off is the predicted hotspot centre, per forecast error model?
+"""How far off is the predicted hotspot centre, per forecast error model? And how fast does a
+corrected forecast learn its error, in runs?
 
     .venv/bin/python scripts/forecast_error.py [--seeds 20] [--out outputs/forecast_error]
+    .venv/bin/python scripts/forecast_error.py --runs BASE OTHER [OTHER ...]
 
 For each error model and noise level: start from a perfect estimate (the true hotspot at m_t on
 the grid), predict it τ = 1..4 steps ahead with the paper's median-shift predictor and the
@@ -9,6 +11,11 @@ the grid), predict it τ = 1..4 steps ahead with the paper's median-shift predic
 field's median) with the true centre m_{t+τ}. Prints the RMS error [m] over seeds and start
 times t = 0, 5, ..., 55, and writes it as CSV and Markdown. The row "none" (noise_std = 0) is
 the predictor's own error.
+
+``--runs`` reads run or sweep folders (anything ``stmcts plot`` takes) instead: for each, the
+mean ``forecast_error`` [m/step] of metrics.parquet over seeds in windows of ten steps (how fast
+a correction learns), and its mean after step 10, RMSE, distance and NLPD, each OTHER against
+BASE with a paired Wilcoxon signed-rank test over the seeds both hold.
 """
 
 from __future__ import annotations
@@ -64,11 +71,56 @@ def centre_errors(kw: dict, std: float, seeds: range, grid: Grid) -> dict[int, f
     return {tau: float(np.sqrt(np.mean(v))) for tau, v in sq.items()}
 
 
+def per_seed(folder: Path) -> pd.DataFrame:
+    """One row per seed of a folder's runs: the means the table reports, and forecast_error by
+    window of ten steps."""
+    from stmcts.report.load import load_runs
+
+    runs, _ = load_runs([folder])
+    rows = {}
+    for r in runs:
+        m = r.metrics.sort_values("step")
+        late = m["step"] >= 10
+        row = dict(rmse=m["rmse"].mean(), distance=m["distance"].mean(), nlpd=m["nlpd"].mean(),
+                   forecast_error=m.loc[late, "forecast_error"].mean())
+        for w in range(0, int(m["step"].max()) + 1, 10):
+            row[f"fe{w}"] = m.loc[(m["step"] >= w) & (m["step"] < w + 10), "forecast_error"].mean()
+        rows[int(m["seed"].iloc[0])] = row
+    return pd.DataFrame(rows).T.sort_index()
+
+
+def runs_table(folders: list[Path]) -> None:
+    from scipy.stats import wilcoxon
+
+    tables = [per_seed(f) for f in folders]
+    windows = [c for c in tables[0].columns if c.startswith("fe")]
+    print("forecast_error [m/step], mean over seeds, by steps: " + " ".join(f"{w[2:]:>6s}+" for w in windows))
+    for f, t in zip(folders, tables):
+        print(f"  {f.name:40s} " + " ".join(f"{t[w].mean():7.3f}" for w in windows))
+    print("\n| runs | seeds | RMSE | distance [m] | forecast_error after step 10 [m/step] | NLPD mean | NLPD median |")
+    print("|---|---|---|---|---|---|---|")
+    base = tables[0]
+    for f, t in zip(folders, tables):
+        seeds = base.index.intersection(t.index)
+        cells = []
+        for k, fmt in (("rmse", "{:.3g}"), ("distance", "{:.1f}"), ("forecast_error", "{:.2f}"), ("nlpd", "{:.2f}")):
+            a, b = base.loc[seeds, k], t.loc[seeds, k]
+            cell = fmt.format(b.mean())
+            if t is not base and np.any(a != b):
+                cell += f" (p = {wilcoxon(b, a).pvalue:.2g})"
+            cells.append(cell)
+        print(f"| {f.name} | {len(seeds)} | " + " | ".join(cells) + f" | {t.loc[seeds, 'nlpd'].median():.2f} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--out", type=Path, default=Path("outputs/forecast_error"))
+    ap.add_argument("--runs", type=Path, nargs="+", metavar="FOLDER", help="BASE OTHER...: the runs' forecast_error instead")
     args = ap.parse_args()
+    if args.runs:
+        runs_table(args.runs)
+        return
     grid = Grid()
     rows = []
     for name, kw, stds in MODELS:

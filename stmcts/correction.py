@@ -110,8 +110,8 @@ def shift_posterior(new, y_new, old, y_old, prior_mean: np.ndarray, prior_cov: n
 class BiasCorrectedForecast:
     """v̂(k, x) − b̂(k): a forecast (``__call__``, ``on_grid``) less its estimated uniform error
     (module docstring). The mission gives it each action's samples (:meth:`observe`).
-    ``kind``, ``noise_std``, ``lengthscale``, ``persistence`` and ``grid`` are the base
-    forecast's error law, which the models read: the corrected forecast errs by at most that.
+    ``kind``, ``lengthscale`` and ``grid`` are the base forecast's; ``noise_std`` and
+    ``persistence`` are the law of what it still errs by, which the models read.
 
     Parameters
     ----------
@@ -125,9 +125,9 @@ class BiasCorrectedForecast:
         self.base = base
         self.memory = int(memory)
         self.kind, self.grid = getattr(base, "kind", "field"), getattr(base, "grid", None)
-        self.noise_std = float(getattr(base, "noise_std", 0.0))
         self.lengthscale = float(getattr(base, "lengthscale", 30.0))
-        self.persistence = float(getattr(base, "persistence", 0.0))
+        self._sigma = float(getattr(base, "noise_std", 0.0))
+        self._rho = float(getattr(base, "persistence", 0.0))
         self._gp = (float(lengthscale), float(signal_var), float(noise_var))
         self._X = np.zeros((0, 2))  # the held samples, carried by the base forecast to step self._now
         self._t = np.zeros(0, dtype=np.int64)
@@ -138,6 +138,28 @@ class BiasCorrectedForecast:
         self.covariance = np.zeros((2, 2))  # of the latest
         self._final: tuple[np.ndarray, np.ndarray] | None = None  # ê, P of the step before the latest
         self._grids: dict[int, np.ndarray] = {}
+
+    @property
+    def noise_std(self) -> float:
+        """The std of what the corrected forecast still errs by, for the models' error law: the
+        base forecast's until a first estimate, then that of a one-step prediction,
+        √(σ²(1 − ρ²) + ρ² p), p the latest estimate's variance per component (a bound for the
+        filtered steps before it, whose errors are nearer p)."""
+        if self.latest < 0:
+            return self._sigma
+        p = 0.5 * float(np.trace(self.covariance))
+        return math.sqrt(self._sigma**2 * (1.0 - self._rho**2) + self._rho**2 * p)
+
+    @property
+    def persistence(self) -> float:
+        """The remaining error's AR(1) coefficient for the models: the base forecast's until a
+        first estimate; then 0, the filter's residuals taken as independent between steps."""
+        return self._rho if self.latest < 0 else 0.0
+
+    def error_estimate(self, k: int) -> np.ndarray:
+        """b̂(k), which :meth:`__call__` subtracts at step k: the transport model moves its samples
+        again when the estimate of a step it carried them through changes."""
+        return self.bias(k)
 
     @property
     def latest(self) -> int:
@@ -151,7 +173,7 @@ class BiasCorrectedForecast:
         last = self.latest
         if last < 0 or k < last:
             return np.zeros(2)  # before the first estimate, or dropped out of memory
-        return self.errors[last] * self.persistence ** (k - last)
+        return self.errors[last] * self._rho ** (k - last)
 
     def __call__(self, t: int, xy: np.ndarray) -> np.ndarray:
         return np.asarray(self.base(t, xy), dtype=float) - self.bias(t)
@@ -172,7 +194,7 @@ class BiasCorrectedForecast:
         self._y = np.concatenate([self._y, y])
         self._sum2 += float(y @ y)
         self._count += y.size
-        if self.noise_std > 0.0 and t >= 1:
+        if self._sigma > 0.0 and t >= 1:
             self._revise(t)
 
     def _carry(self, t: int) -> None:
@@ -191,7 +213,7 @@ class BiasCorrectedForecast:
 
     def _revise(self, t: int) -> None:
         """ê_{t−1}, P_{t−1} from its prior and the samples held (module docstring)."""
-        s2, rho = self.noise_std**2, self.persistence
+        s2, rho = self._sigma**2, self._rho
         if t - 2 in self.errors and self._final is not None:
             mean, P = self._final
             prior_mean, prior_cov = rho * mean, rho * rho * P + s2 * (1.0 - rho * rho) * np.eye(2)

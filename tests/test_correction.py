@@ -155,3 +155,45 @@ def test_bad_correction_keys_are_one_line(cli, tmp_path, override, needle):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and needle in lines[0], r.stderr
     assert not (tmp_path / "outputs").exists()
+
+
+class Revising:
+    """A uniform forecast, v − b̂(k), whose estimate b̂(k) of a past step's error is revised later."""
+
+    kind, noise_std, persistence, lengthscale, grid = "bias", 1.0, 0.0, 30.0, None
+
+    def __init__(self):
+        self.estimates = {}
+
+    def error_estimate(self, k):
+        return self.estimates.get(k, np.zeros(2))
+
+    def __call__(self, t, xy):
+        return np.tile(np.array([1.0, 0.5]) - self.error_estimate(t), (np.asarray(xy).reshape(-1, 2).shape[0], 1))
+
+
+@pytest.mark.parametrize("displacement", ["independent", "correlated"])
+def test_the_transport_model_moves_its_samples_again_when_an_estimate_is_revised(displacement):
+    """The held samples sit where the final estimates would have carried them: the revisions of
+    steps already carried are applied, once each."""
+    from stmcts.gp import GaussianProcess
+    from stmcts.models.protocol import ModelContext
+    from stmcts.models.transport import TransportModel
+    from stmcts.world.grid import Grid
+
+    rng = np.random.default_rng(5)
+    forecast = Revising()
+    model = TransportModel(memory=10, displacement=displacement)
+    model.reset(ModelContext(lambda: GaussianProcess(L, SF2, SN2), False, Grid(-75, 75, 1.0), forecast, 1e-3, 1))
+    taken = []
+    for t in range(6):
+        X = rng.uniform(-20, 20, (4, 2))
+        model.observe(X, rng.standard_normal(4), t)
+        taken.append((t, X))
+        forecast.estimates[t - 1] = rng.normal(0, 0.5, 2)  # step t − 1's estimate, revised during step t
+        if t >= 2:
+            forecast.estimates[t - 2] = forecast.estimates[t - 2] + rng.normal(0, 0.1, 2)
+    post = model.at(6)
+    expected = np.vstack([X + sum(np.array([1.0, 0.5]) - forecast.error_estimate(k) for k in range(t0, 6))
+                          for t0, X in taken])
+    assert np.allclose(post.X_, expected, atol=1e-12)

@@ -120,6 +120,7 @@ class TransportModel:
         self._next_id = 0
         self._visits: list[tuple[int, np.ndarray, np.ndarray]] = []  # (step, ids, cells) carried, `cell` only
         self._blurs = None  # (step, n, what _blur returned): the held samples' blur, kept within a step
+        self._used: dict[int, np.ndarray] = {}  # a corrected forecast's error estimate each step was carried with
 
     # ------------------------------------------------------------------------------------------
     def _extra_noise(self, ages: np.ndarray) -> np.ndarray:
@@ -134,7 +135,13 @@ class TransportModel:
     def _advance(self, t: int) -> None:
         """Carry every sample to step t and drop the ones older than `memory`."""
         s = self.s
+        estimate = getattr(self.ctx.forecast, "error_estimate", None)  # a corrected forecast's
+        if self._now < t and callable(estimate):
+            self._replace(estimate)
         while self._now < t:
+            if callable(estimate):
+                self._used[self._now] = np.asarray(estimate(self._now), dtype=float).copy()
+                self._used.pop(self._now - self.memory - 1, None)
             if s.n and self._correlated and self._cells is not None:
                 self._visits.append((self._now, self._ids.copy(), cell_index(*self._cells, s.X)))
                 del self._visits[: -self.memory]
@@ -150,6 +157,26 @@ class TransportModel:
             kept = self._now - s.t <= self.memory
             self._ids = self._ids[kept]
             s.keep(kept)
+            s.invalidate()
+            self._post = None
+
+    def _replace(self, estimate) -> None:
+        """Move the held samples by what a corrected forecast (stmcts.correction) has learnt since
+        of the steps they were carried through: a step k carried with the estimate b̂_k of its
+        error, now ê_k, moved them by ê_k − b̂_k too far."""
+        s, moved = self.s, False
+        for k, used in self._used.items():
+            delta = np.asarray(estimate(k), dtype=float) - used
+            if s.n and np.any(delta != 0.0):
+                X = s.X.copy()
+                X[s.t <= k] -= delta
+                s.X = X
+                j = k - (self._now - len(self._moves))
+                if 0 <= j < len(self._moves):
+                    self._moves[j] = self._moves[j] - delta
+                moved = True
+            self._used[k] = used + delta
+        if moved:
             s.invalidate()
             self._post = None
 

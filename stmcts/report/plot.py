@@ -59,6 +59,9 @@ def make_all(paths: list[Path], out: Path, fmt: str = "png") -> dict[str, Path]:
             r.metrics["in_range"] = 1.0 - r.metrics["lost"].astype(float)
         draw("in_range", lambda: figures.series_figure(runs, "in_range", "share with the hotspot in range",
                                                        out / f"in_range.{fmt}"))
+    if all("forecast_error" in r.metrics for r in runs):  # runs written since the column
+        draw("forecast_error", lambda: figures.series_figure(runs, "forecast_error", "forecast velocity error [m/step]",
+                                                             out / f"forecast_error.{fmt}"))
     draw("snapshots", lambda: figures.snapshot_figure(runs, out / f"snapshots.{fmt}"))
     for key in figures.sensitivity_axes(runs):
         safe = key.replace(".", "_").replace("/", "_")
