@@ -250,7 +250,7 @@ def _previous(folder: Path, overrides: list[str], ident: dict) -> tuple[float | 
     import json
 
     from stmcts import identity
-    from stmcts.preflight import same_job
+    from stmcts.folders import same_job
 
     try:
         manifest = json.loads((folder / "manifest.json").read_text())
@@ -378,7 +378,7 @@ def _run_held(cfg, dcfg, hc, folder: Path, overrides: list[str], name, job: str,
     from omegaconf import OmegaConf
 
     from stmcts import identity
-    from stmcts.preflight import Job, PreflightError, clear, decide
+    from stmcts.folders import Job, PreflightError, clear, decide
 
     ident = identity.of(OmegaConf.to_container(dcfg, resolve=True), Path(hc.runtime.cwd), _built_parts(cfg))
     # what the folder holds, decided again under its lock: it may have changed since the pre-run
