@@ -13,6 +13,7 @@ The pluggable parts (``planner``, ``model``, ``env.current``, ``env.field``) are
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -20,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from stmcts.components import ConfigError, build, check, finite, nonnegative, part_code, positive, speed
+from stmcts.components import ConfigError, build, check, finite, import_target, nonnegative, part_code, positive, speed
 from stmcts.world.forecast import ForecastError
 
 __all__ = ["Config", "ConfigError", "to_config", "validate"]
@@ -109,9 +110,8 @@ class PrimitivesConfig:
     def __post_init__(self) -> None:
         check(2 <= self.divisions <= 360, "primitives.divisions", self.divisions, "an integer in [2, 360]")
         check(1 <= self.count < self.divisions, "primitives.count", self.count, f"an integer in [1, primitives.divisions={self.divisions})")
-        positive("primitives.radius", self.radius)
-        positive("primitives.turning_radius", self.turning_radius)
-        positive("primitives.sample_spacing", self.sample_spacing)
+        for key in ("radius", "turning_radius", "sample_spacing"):
+            positive(f"primitives.{key}", getattr(self, key))
         check(self.radius <= 1e4 and self.turning_radius <= 1e4, "primitives.radius", self.radius, "at most 1e4 m (and turning_radius too)")
         # Dubins' words are solved in units of the turning radius, where a distance of r / ρ is
         # squared: below a micrometre, a primitive's end is 1e10 radii away or more
@@ -140,8 +140,8 @@ class MissionConfig:
     actions_per_step: int = 5
 
     def __post_init__(self) -> None:
-        check(self.steps >= 1, "mission.steps", self.steps, "an integer >= 1")
-        check(self.actions_per_step >= 1, "mission.actions_per_step", self.actions_per_step, "an integer >= 1")
+        check(1 <= self.steps <= 100_000, "mission.steps", self.steps, "an integer in [1, 100,000]")
+        check(1 <= self.actions_per_step <= 1_000, "mission.actions_per_step", self.actions_per_step, "an integer in [1, 1,000]")
 
 
 #: [lo, hi] of each hyperparameter of gp.* and of its bounds (normalised units; lengthscale in m).
@@ -233,8 +233,6 @@ class Config:
         check(snaps is None or all(s >= 0 for s in snaps), "output.snapshot_steps", snaps, "null or integers >= 0")
         check(self.output.nlpd_variance in ("coarse", "exact"), "output.nlpd_variance", self.output.nlpd_variance,
               "'coarse' or 'exact'")
-        check(self.mission.steps <= 100_000, "mission.steps", self.mission.steps, "at most 100,000")
-        check(self.mission.actions_per_step <= 1_000, "mission.actions_per_step", self.mission.actions_per_step, "at most 1,000")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -270,8 +268,6 @@ def build_forecast_base(cfg: Config, truth):
 
 
 def build_field(cfg: Config):
-    import numpy as np
-
     from stmcts.world.fields import Field
 
     f = build(cfg.env.field, "env.field", Field, "stmcts.world.fields.GaussianHotspots")
@@ -377,8 +373,6 @@ def register_configs() -> None:
     from hydra.core.config_store import ConfigStore
     from omegaconf import OmegaConf
 
-    from stmcts.components import import_target
-
     cs = ConfigStore.instance()
     cs.store(name="schema", node=Config)
     for group, options in OPTIONS.items():
@@ -393,24 +387,16 @@ def register_configs() -> None:
     cs.store(group="hydra/sweeper", name="stmcts", node={"_target_": "hydra_plugins.stmcts.StmctsSweeper", "params": None})
 
 
-def job_config(cfg):
-    """The composed config without its hydra node (what a job's task function receives)."""
-    from omegaconf import open_dict
-
-    job = cfg.copy()
-    with open_dict(job):
-        job.pop("hydra", None)
-    return job
-
-
 def to_config(cfg: Any) -> Config:
     """Convert a composed DictConfig (its hydra node, if any, left out) to :class:`Config`,
     running every range check, and check the pluggable parts (:func:`validate`)."""
-    from omegaconf import OmegaConf
+    from omegaconf import OmegaConf, open_dict
     from omegaconf.errors import OmegaConfBaseException
 
-    if "hydra" in cfg:
-        cfg = job_config(cfg)
+    if "hydra" in cfg:  # what a job's task function receives
+        cfg = cfg.copy()
+        with open_dict(cfg):
+            cfg.pop("hydra")
     unknown = _unknown_keys(cfg, Config)
     if unknown:  # Hydra lets `+key=value` add keys even to a structured config
         raise ConfigError("", message=unknown_key_message(unknown[0]))
@@ -437,8 +423,6 @@ MOVED_KEYS = {
 def unknown_key_message(dotted: str, target: str | None = None, value: str = "...") -> str:
     """'unknown key X; allowed: ...' listing the keys beside X: the schema's, or, inside a
     pluggable part whose class is `target`, its class's fields; for a key that moved, where."""
-    import dataclasses
-
     key = dotted.lstrip("+~")
     if key in MOVED_KEYS:
         return f"unknown key '{dotted}': {MOVED_KEYS[key].format(value=value)}"
@@ -458,10 +442,6 @@ def unknown_key_message(dotted: str, target: str | None = None, value: str = "..
 
 
 def _unknown_part_key(dotted: str, prefix: str, target: str | None) -> str:
-    import dataclasses
-
-    from stmcts.components import import_target
-
     try:
         cls = import_target(target, f"{prefix}._target_") if target else None
     except ConfigError:
@@ -479,8 +459,6 @@ def _unknown_part_key(dotted: str, prefix: str, target: str | None) -> str:
 def _unknown_keys(node: Any, schema: type, prefix: str = "") -> list[str]:
     """Dotted keys of a composed config that the dataclass schema does not define (the
     pluggable parts' keys are checked against their own classes by :func:`validate`)."""
-    import dataclasses
-
     fields = {f.name: f for f in dataclasses.fields(schema)}
     out = []
     for key in node.keys():

@@ -15,9 +15,21 @@ from __future__ import annotations
 import itertools
 import math
 import re
+import shutil
 from pathlib import Path
 from typing import Any
 
+from hydra import compose as hydra_compose
+from hydra import initialize_config_module
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.override_parser.types import RangeSweep
+from hydra.errors import HydraException, MissingConfigException
+from omegaconf import OmegaConf, open_dict, read_write
+from omegaconf.errors import OmegaConfBaseException
+
+from stmcts.config import ConfigError, register_configs, to_config, unknown_key_message
 from stmcts.folders import Job, PreflightError, check_folder, claim, failed_jobs
 
 MAX_JOBS = 100_000
@@ -39,17 +51,9 @@ def check_run(overrides: list[str], config_name: str = "config", config_dirs: li
     (to pin, so that a ${now:...} in it names the folder checked), or None with `prints` (--cfg,
     --info: the values only) and for a sweep, whose composition without its swept values is
     checked here and every job by the sweeper (:func:`sweep`)."""
-    from hydra import compose, initialize_config_module
-    from hydra.core.global_hydra import GlobalHydra
-    from hydra.core.hydra_config import HydraConfig
-
-    from stmcts.config import register_configs
-
     register_configs()
     if dirs := [d for d in config_dirs if d]:
         overrides = [*overrides, "hydra.searchpath=[" + ",".join(f"file://{Path(d).resolve()}" for d in dirs) + "]"]
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
     try:  # a sweep composed as its first job
         parsed = OverridesParser.create().parse_overrides(overrides)
         _count_jobs({o.get_key_element(): o for o in parsed}.values())  # the last of a key counts
@@ -62,7 +66,7 @@ def check_run(overrides: list[str], config_name: str = "config", config_dirs: li
     try:
         with initialize_config_module("stmcts.conf", version_base="1.3"):
             def composed(os_: list[str]):
-                return compose(config_name, overrides=[first.get(o, o) for o in os_], return_hydra_config=True)
+                return hydra_compose(config_name, overrides=[first.get(o, o) for o in os_], return_hydra_config=True)
 
             config = _compose(composed, overrides)
             if multirun or str(config.hydra.mode).endswith("MULTIRUN"):  # -m, or a preset's sweep
@@ -84,10 +88,6 @@ def check_run(overrides: list[str], config_name: str = "config", config_dirs: li
 
 
 def _check_values(cfg) -> None:
-    from omegaconf.errors import OmegaConfBaseException
-
-    from stmcts.config import ConfigError, to_config
-
     try:
         to_config(cfg)
     except ConfigError as e:
@@ -98,17 +98,12 @@ def _check_values(cfg) -> None:
 
 def _check_hydra(cfg) -> None:
     """The hydra.* values stmcts relies on."""
-    from omegaconf import OmegaConf
-
     if OmegaConf.select(cfg, "hydra.output_subdir") is not None:
         raise PreflightError("hydra.output_subdir cannot be changed: stmcts writes each run's .hydra/ itself, "
                              "once the run starts, and stmcts plot reads it there")
 
 
 def _resolved(cfg, key: str) -> str:
-    from omegaconf import OmegaConf
-    from omegaconf.errors import OmegaConfBaseException
-
     try:
         v = OmegaConf.select(cfg, key, throw_on_resolution_failure=True)
     except OmegaConfBaseException as e:
@@ -126,8 +121,6 @@ def _resolved(cfg, key: str) -> str:
 def sweep(config, loader, launcher, lines: list[str], max_batch_size: int | None = None) -> list:
     """Plan every job (:func:`plan`), claim the sweep's folder, then launch the jobs in batches;
     SweepFailed if some did not complete (hydra_plugins.stmcts.StmctsSweeper)."""
-    from omegaconf import OmegaConf
-
     sweep_dir, jobs, pinned = plan(config, loader, lines)
     claim(sweep_dir, "hydra.sweep.dir", jobs, bool(config.output.resume), bool(config.output.overwrite))
     OmegaConf.save(config, sweep_dir / "multirun.yaml")
@@ -152,9 +145,6 @@ def sweep(config, loader, launcher, lines: list[str], max_batch_size: int | None
 def plan(config, loader, lines: list[str]) -> tuple[Path, list[Job], list[list[str]]]:
     """The sweep folder, the jobs, and each job's overrides with its folder pinned; PreflightError
     for anything that would fail."""
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-    from omegaconf import OmegaConf
-
     _check_hydra(config)
     _check_launcher(config)
     parser = OverridesParser.create(config_loader=loader)
@@ -224,9 +214,6 @@ def _subdir(cfg, num: int, values: dict[str, Any], task: list[str], cache: dict)
     """Job `num`'s subfolder, resolved as Hydra's launcher resolves it: in the composition of its
     config groups, with its swept values set as Hydra sets them (OmegaConf.update), and its
     number, override_dirname and choices. `cache` keeps what each composition shares."""
-    from hydra.core.hydra_config import HydraConfig
-    from omegaconf import OmegaConf, open_dict, read_write
-
     if id(cfg) not in cache:
         HydraConfig.instance().set_config(cfg)  # for ${hydra:...}
         od = cfg.hydra.job.config.override_dirname
@@ -276,8 +263,6 @@ def _count_jobs(overrides) -> None:
 
 def _sweep_length(o) -> int:
     """The number of values of a sweep override, without listing a long range."""
-    from hydra.core.override_parser.types import RangeSweep
-
     v = o.value()
     if isinstance(v, RangeSweep):
         if v.step == 0:
@@ -287,10 +272,6 @@ def _sweep_length(o) -> int:
 
 
 def _check_launcher(cfg) -> None:
-    import shutil
-
-    from omegaconf import OmegaConf
-
     target = str(OmegaConf.select(cfg, "hydra.launcher._target_") or "")
     n = OmegaConf.select(cfg, "hydra.launcher.n_jobs")
     if "joblib" in target.lower() and (not isinstance(n, int) or isinstance(n, bool) or n == 0):
@@ -302,9 +283,6 @@ def _check_launcher(cfg) -> None:
 
 def _compose(compose, overrides: list[str]):
     """`compose(overrides)`, Hydra's composition, with its errors in one line."""
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
-
     try:
         return compose(overrides)
     except (HydraException, OmegaConfBaseException) as e:
@@ -342,9 +320,6 @@ def _first_line(e: BaseException) -> str:
 def describe(e: BaseException, base_config=None, overrides: list[str] = ()) -> str:
     """One line for a composition error: the key, the value, what is allowed. `base_config(key)`
     gives the config without the offending override, if known."""
-    from hydra.errors import MissingConfigException
-    from omegaconf import OmegaConf
-
     text = str(e)
     if isinstance(e, MissingConfigException) and getattr(e, "options", None):
         if m := re.search(r"Could not find '(.+)/([^/']+)'", text):
@@ -356,8 +331,6 @@ def describe(e: BaseException, base_config=None, overrides: list[str] = ()) -> s
     if m := re.search(r"Ambiguous value for argument '([^']+)'", text):
         return f"{m.group(1)} is a sweep: add -m (--multirun) to run one job per value"
     if m := re.search(r"Could not override '([^']+)'", text):
-        from stmcts.config import unknown_key_message
-
         key = m.group(1)
         base = base_config(key) if base_config else None
         target = OmegaConf.select(base, f"{key.rpartition('.')[0]}._target_", default=None) if base is not None else None

@@ -143,11 +143,11 @@ def config(*overrides):
     """The checked Config of these overrides (as the pre-run check builds it), or its ConfigError."""
     from hydra import compose, initialize_config_module
 
-    from stmcts.config import job_config, register_configs, to_config
+    from stmcts.config import register_configs, to_config
 
     register_configs()
     with initialize_config_module("stmcts.conf", version_base="1.3"):
-        return to_config(job_config(compose("config", overrides=list(overrides), return_hydra_config=True)))
+        return to_config(compose("config", overrides=list(overrides), return_hydra_config=True))
 
 
 def test_the_sensor_floor_is_the_sensors_variance_over_the_peaks_square():
