@@ -6,162 +6,37 @@ will compose it, its folder pinned. A sweep is checked by Hydra's sweeper, stmct
 sweeper does, composes the config once per combination of swept config groups, checks every
 swept value once, and resolves each job's folder in its own config before launching any job,
 each with its folder pinned, so the folder checked is the folder written. A refusal is a
-:class:`PreflightError`: one line, exit 2, nothing written.
-
-What a folder holds is decided in one place, :func:`decide`, here and again by each job under
-its lock (stmcts.runner): nothing there, run; this same job completed, skip
-(``output.resume``); this job unfinished, or another run with ``output.overwrite=true``, clear
-the old run's files first; another run, refuse.
+:class:`PreflightError`: one line, exit 2, nothing written. What each job's folder holds is
+decided by the run store (stmcts.folders).
 """
 
 from __future__ import annotations
 
 import itertools
-import json
 import math
-import os
 import re
-from dataclasses import dataclass
+import shutil
 from pathlib import Path
 from typing import Any
 
-from stmcts import locks
-from stmcts.identity import HOW_NOT_WHAT
+from hydra import compose as hydra_compose
+from hydra import initialize_config_module
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.override_parser.types import RangeSweep
+from hydra.errors import HydraException, MissingConfigException
+from omegaconf import OmegaConf, open_dict, read_write
+from omegaconf.errors import OmegaConfBaseException
+
+from stmcts.config import ConfigError, register_configs, to_config, unknown_key_message
+from stmcts.folders import Job, PreflightError, check_folder, claim, failed_jobs
 
 MAX_JOBS = 100_000
-#: The files a run writes into its folder (besides .hydra/).
-RUN_FILES = ("manifest.json", "metrics.parquet", "trajectory.parquet", "samples.parquet", "snapshots.parquet", "stmcts.log")
-
-
-class PreflightError(Exception):
-    """One line for the user; exit code 2."""
 
 
 class SweepFailed(Exception):
     """Some of a sweep's jobs did not complete (each said why as it ended); exit code 1."""
-
-
-@dataclass
-class Job:
-    num: int
-    overrides: list[str]  # the task overrides, as Hydra records them
-    folder: Path
-    action: str = "run"  # run | skip (completed already) | clear (remove the old run's files, then run)
-
-
-# ------------------------------------------------------------------------------------------------
-# Folders: what one holds, and who writes it
-# ------------------------------------------------------------------------------------------------
-
-
-def check_folder(path: Path, key: str) -> None:
-    """A folder a run can be written to: no file on the way, short enough names, writable."""
-    text = str(path)
-    if not text.strip():
-        raise PreflightError(f"{key}='' is not allowed: name a folder for the run")
-    for part in path.parts:
-        if len(part.encode()) > 255:
-            raise PreflightError(f"{key}: the name {part[:40]}... is {len(part.encode())} bytes, more than the 255 a folder name may have")
-    if len(text.encode()) > 4000:
-        raise PreflightError(f"{key}: the path is {len(text.encode())} bytes long; at most 4000")
-    probe = path.absolute()
-    while not probe.exists() and probe.parent != probe:
-        probe = probe.parent
-    if not probe.is_dir():
-        raise PreflightError(f"{key}={text}: {probe} is a file, not a folder")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise PreflightError(f"{key}={text}: cannot write in {probe} (permission denied)")
-
-
-def read_manifest(folder: Path) -> dict | None | str:
-    """The folder's manifest: a dict, None if there is none, or 'unreadable'."""
-    try:
-        m = json.loads((folder / "manifest.json").read_text())
-    except FileNotFoundError:
-        return None
-    except (OSError, ValueError):
-        return "unreadable"
-    return m if isinstance(m, dict) else "unreadable"
-
-
-def same_job(manifest: dict, overrides: list) -> bool:
-    """Whether a manifest records this job: the same task overrides, in any order, HOW_NOT_WHAT aside."""
-    def what(os_: list) -> list[str]:
-        return sorted(str(o) for o in os_ if str(o).split("=", 1)[0].lstrip("+~") not in HOW_NOT_WHAT)
-
-    theirs = manifest.get("overrides")
-    return isinstance(theirs, list) and what(theirs) == what(overrides)
-
-
-def decide(job: Job, resume: bool, overwrite: bool, key: str) -> None:
-    """Set job.action from what its folder holds; PreflightError for another run's folder, or for
-    one that another process is writing. A completed run of the same overrides is skipped only if
-    the job finds its identity unchanged too (stmcts.runner)."""
-    try:
-        locks.busy(job.folder, key, above=False)
-    except locks.Busy as e:
-        raise PreflightError(str(e)) from None
-    m = read_manifest(job.folder)
-    if m is None:
-        job.action = "clear" if any((job.folder / f).exists() for f in RUN_FILES) else "run"
-    elif m != "unreadable" and same_job(m, job.overrides):
-        job.action = "skip" if (resume and m.get("status") == "completed") else "clear"
-    elif overwrite:
-        job.action = "clear"
-    else:
-        what = "an unreadable manifest.json" if m == "unreadable" else (
-            f"another run (planner {m.get('planner')!r}, seed {m.get('seed')!r}, overrides {m.get('overrides')!r})")
-        raise PreflightError(f"{key}={job.folder} holds {what}; choose another folder, or output.overwrite=true replaces it")
-
-
-def claim(folder: Path, key: str, jobs: list[Job], resume: bool, overwrite: bool) -> None:
-    """Hold `folder` (a run's, or a sweep's) for the rest of this process's life (stmcts.locks),
-    then decide every job that may hold something under the lock. On a refusal the lock is let
-    go, and the folders made for it are removed again."""
-    made = [q for q in [folder, *folder.parents] if not q.exists()]
-    try:
-        locks.busy(folder, key)  # the folders above, as well
-        locks.hold(folder, key)
-        top = len(folder.parts) + 1
-        existing = {q.name for q in folder.iterdir()}
-        for job in jobs:
-            if job.folder == folder or job.folder.name in existing or len(job.folder.parts) > top:
-                decide(job, resume, overwrite, key if job.folder == folder else "hydra.sweep.subdir")
-    except (locks.Busy, PreflightError, OSError) as e:
-        locks.release(folder)
-        for q in made:  # the lock file stays in a folder that is kept: another may have it open
-            try:
-                (q / locks.LOCK).unlink(missing_ok=True)
-                q.rmdir()
-            except OSError:
-                break
-        if isinstance(e, OSError):
-            raise PreflightError(f"{key}={folder}: cannot write there ({e.strerror or e})") from None
-        raise PreflightError(str(e)) from None
-
-
-def clear(folder: Path, log_open: bool = False) -> None:
-    """Remove an old run's files from its folder. With `log_open` (a job clearing its own folder,
-    its log already open for appending), the log is emptied rather than removed."""
-    for f in RUN_FILES:
-        try:
-            if log_open and f == "stmcts.log" and (folder / f).is_file():
-                os.truncate(folder / f, 0)
-            else:
-                (folder / f).unlink(missing_ok=True)
-        except IsADirectoryError:
-            raise PreflightError(f"{folder / f} is a folder where a run's file belongs") from None
-    for tmp in folder.glob(".*.tmp"):
-        tmp.unlink(missing_ok=True)
-
-
-def failed_jobs(jobs: list[Job]) -> list[Job]:
-    """After a sweep: the jobs whose folders do not hold a completed run of that job."""
-    def done(job: Job) -> bool:
-        m = read_manifest(job.folder)
-        return isinstance(m, dict) and m.get("status") == "completed" and same_job(m, job.overrides)
-
-    return [job for job in jobs if not done(job)]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -176,17 +51,9 @@ def check_run(overrides: list[str], config_name: str = "config", config_dirs: li
     (to pin, so that a ${now:...} in it names the folder checked), or None with `prints` (--cfg,
     --info: the values only) and for a sweep, whose composition without its swept values is
     checked here and every job by the sweeper (:func:`sweep`)."""
-    from hydra import compose, initialize_config_module
-    from hydra.core.global_hydra import GlobalHydra
-    from hydra.core.hydra_config import HydraConfig
-
-    from stmcts.config import register_configs
-
     register_configs()
     if dirs := [d for d in config_dirs if d]:
         overrides = [*overrides, "hydra.searchpath=[" + ",".join(f"file://{Path(d).resolve()}" for d in dirs) + "]"]
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
     try:  # a sweep composed as its first job
         parsed = OverridesParser.create().parse_overrides(overrides)
         _count_jobs({o.get_key_element(): o for o in parsed}.values())  # the last of a key counts
@@ -199,7 +66,7 @@ def check_run(overrides: list[str], config_name: str = "config", config_dirs: li
     try:
         with initialize_config_module("stmcts.conf", version_base="1.3"):
             def composed(os_: list[str]):
-                return compose(config_name, overrides=[first.get(o, o) for o in os_], return_hydra_config=True)
+                return hydra_compose(config_name, overrides=[first.get(o, o) for o in os_], return_hydra_config=True)
 
             config = _compose(composed, overrides)
             if multirun or str(config.hydra.mode).endswith("MULTIRUN"):  # -m, or a preset's sweep
@@ -221,10 +88,6 @@ def check_run(overrides: list[str], config_name: str = "config", config_dirs: li
 
 
 def _check_values(cfg) -> None:
-    from omegaconf.errors import OmegaConfBaseException
-
-    from stmcts.config import ConfigError, to_config
-
     try:
         to_config(cfg)
     except ConfigError as e:
@@ -235,17 +98,12 @@ def _check_values(cfg) -> None:
 
 def _check_hydra(cfg) -> None:
     """The hydra.* values stmcts relies on."""
-    from omegaconf import OmegaConf
-
     if OmegaConf.select(cfg, "hydra.output_subdir") is not None:
         raise PreflightError("hydra.output_subdir cannot be changed: stmcts writes each run's .hydra/ itself, "
                              "once the run starts, and stmcts plot reads it there")
 
 
 def _resolved(cfg, key: str) -> str:
-    from omegaconf import OmegaConf
-    from omegaconf.errors import OmegaConfBaseException
-
     try:
         v = OmegaConf.select(cfg, key, throw_on_resolution_failure=True)
     except OmegaConfBaseException as e:
@@ -263,8 +121,6 @@ def _resolved(cfg, key: str) -> str:
 def sweep(config, loader, launcher, lines: list[str], max_batch_size: int | None = None) -> list:
     """Plan every job (:func:`plan`), claim the sweep's folder, then launch the jobs in batches;
     SweepFailed if some did not complete (hydra_plugins.stmcts.StmctsSweeper)."""
-    from omegaconf import OmegaConf
-
     sweep_dir, jobs, pinned = plan(config, loader, lines)
     claim(sweep_dir, "hydra.sweep.dir", jobs, bool(config.output.resume), bool(config.output.overwrite))
     OmegaConf.save(config, sweep_dir / "multirun.yaml")
@@ -289,9 +145,6 @@ def sweep(config, loader, launcher, lines: list[str], max_batch_size: int | None
 def plan(config, loader, lines: list[str]) -> tuple[Path, list[Job], list[list[str]]]:
     """The sweep folder, the jobs, and each job's overrides with its folder pinned; PreflightError
     for anything that would fail."""
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-    from omegaconf import OmegaConf
-
     _check_hydra(config)
     _check_launcher(config)
     parser = OverridesParser.create(config_loader=loader)
@@ -361,9 +214,6 @@ def _subdir(cfg, num: int, values: dict[str, Any], task: list[str], cache: dict)
     """Job `num`'s subfolder, resolved as Hydra's launcher resolves it: in the composition of its
     config groups, with its swept values set as Hydra sets them (OmegaConf.update), and its
     number, override_dirname and choices. `cache` keeps what each composition shares."""
-    from hydra.core.hydra_config import HydraConfig
-    from omegaconf import OmegaConf, open_dict, read_write
-
     if id(cfg) not in cache:
         HydraConfig.instance().set_config(cfg)  # for ${hydra:...}
         od = cfg.hydra.job.config.override_dirname
@@ -413,8 +263,6 @@ def _count_jobs(overrides) -> None:
 
 def _sweep_length(o) -> int:
     """The number of values of a sweep override, without listing a long range."""
-    from hydra.core.override_parser.types import RangeSweep
-
     v = o.value()
     if isinstance(v, RangeSweep):
         if v.step == 0:
@@ -424,10 +272,6 @@ def _sweep_length(o) -> int:
 
 
 def _check_launcher(cfg) -> None:
-    import shutil
-
-    from omegaconf import OmegaConf
-
     target = str(OmegaConf.select(cfg, "hydra.launcher._target_") or "")
     n = OmegaConf.select(cfg, "hydra.launcher.n_jobs")
     if "joblib" in target.lower() and (not isinstance(n, int) or isinstance(n, bool) or n == 0):
@@ -439,9 +283,6 @@ def _check_launcher(cfg) -> None:
 
 def _compose(compose, overrides: list[str]):
     """`compose(overrides)`, Hydra's composition, with its errors in one line."""
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
-
     try:
         return compose(overrides)
     except (HydraException, OmegaConfBaseException) as e:
@@ -479,9 +320,6 @@ def _first_line(e: BaseException) -> str:
 def describe(e: BaseException, base_config=None, overrides: list[str] = ()) -> str:
     """One line for a composition error: the key, the value, what is allowed. `base_config(key)`
     gives the config without the offending override, if known."""
-    from hydra.errors import MissingConfigException
-    from omegaconf import OmegaConf
-
     text = str(e)
     if isinstance(e, MissingConfigException) and getattr(e, "options", None):
         if m := re.search(r"Could not find '(.+)/([^/']+)'", text):
@@ -493,8 +331,6 @@ def describe(e: BaseException, base_config=None, overrides: list[str] = ()) -> s
     if m := re.search(r"Ambiguous value for argument '([^']+)'", text):
         return f"{m.group(1)} is a sweep: add -m (--multirun) to run one job per value"
     if m := re.search(r"Could not override '([^']+)'", text):
-        from stmcts.config import unknown_key_message
-
         key = m.group(1)
         base = base_config(key) if base_config else None
         target = OmegaConf.select(base, f"{key.rpartition('.')[0]}._target_", default=None) if base is not None else None

@@ -306,6 +306,7 @@ def preflight(overrides, multirun=False):
     from hydra.core.global_hydra import GlobalHydra
     from hydra.errors import HydraException
     from hydra.types import RunMode
+    from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
     from stmcts.config import register_configs
@@ -319,11 +320,11 @@ def preflight(overrides, multirun=False):
     try:
         with initialize_config_module("stmcts.conf", version_base="1.3"):
             loader = GlobalHydra.instance().config_loader()
-            try:
+            try:  # as the command: Hydra's and OmegaConf's errors, in composing or planning, are one line
                 master = loader.load_configuration("config", overrides=list(overrides), run_mode=RunMode.MULTIRUN)
+                plan(master, loader, OmegaConf.to_container(master.hydra.overrides.task, resolve=False))
             except (HydraException, OmegaConfBaseException) as e:
                 raise PreflightError(describe(e, overrides=list(overrides))) from None
-            plan(master, loader, list(master.hydra.overrides.task))
     finally:
         GlobalHydra.instance().clear()
 

@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from helpers import STMCTS, TINY, one_line, run_cli
@@ -368,6 +368,7 @@ VALUES = st.one_of(
 @pytest.mark.slow  # a long property search
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.tuples(st.sampled_from(KEYS), VALUES), min_size=1, max_size=4), st.booleans())
+@example([("seed", "${nope}")], True)  # found by this search: an interpolation in a swept value
 def test_any_override_is_a_plan_or_one_line(pairs, multirun):
     """The pre-check either plans the jobs or says why in one line: never another exception."""
     from helpers import preflight
