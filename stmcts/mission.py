@@ -152,8 +152,8 @@ def nlpd(truth: np.ndarray, mean: np.ndarray, var: np.ndarray) -> float:
 
 
 def velocity_error(forecast, current, t: int, at: np.ndarray) -> float:
-    """|v̂(t, x) − v(t, x)| [m per step] at the point x (2,): the velocity the planners are given
-    (the forecast) against the true current's, there (evaluation only: no part sees it)."""
+    """|v̂(t, x) − v(t, x)| [m per step] at the point x (2,): the velocity a planner uses (the
+    forecast, corrected or not) against the true current's, there (evaluation only: no part sees it)."""
     x = np.asarray(at, dtype=float).reshape(1, 2)
     return float(np.linalg.norm(np.asarray(forecast(t, x), dtype=float).reshape(2) - np.asarray(current(t, x), dtype=float).reshape(2)))
 
@@ -214,6 +214,9 @@ def run_mission(
     planner = build_planner(cfg)
     planner.reset(PlannerContext(library, grid, (lo, hi), forecast, current, cfg.sensor.noise_std, cfg.mission.steps,
                                  cfg.mission.actions_per_step))
+    # the velocity the planner carries the hotspot with (MPTS: the forecast; the oracle: the truth);
+    # for a planner that reads none, the forecast it is given
+    used = planner.point_velocity() if callable(getattr(planner, "point_velocity", None)) else forecast
     model = build_model(cfg)
     model.reset(ModelContext(lambda: make_gp(cfg.gp), cfg.gp.optimize, grid, forecast, cfg.sensor.noise_std,
                              cfg.mission.actions_per_step))
@@ -282,7 +285,7 @@ def run_mission(
         truth = truth_field.density(state, grid_pts)
         centres = truth_field.centres(state)
         which, distance = nearest(centres, pose)
-        forecast_error = velocity_error(forecast, current, t, centres[which])
+        forecast_error = velocity_error(used, current, t, centres[which])
         every = {f"hotspot{k}_{c}": float(centres[k, j]) for k in range(centres.shape[0]) for j, c in enumerate("xy")}
         log.metrics.append(
             dict(

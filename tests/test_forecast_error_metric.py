@@ -3,6 +3,8 @@ hotspot's centre against the true current's there; and short missions with the t
 model's correlated displacement errors."""
 
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -56,3 +58,13 @@ def test_missions_with_correlated_displacement(error):
     assert untimed(a) == untimed(b)
     assert all(np.isfinite(r["nlpd"]) for r in a)
     assert [r["rmse"] for r in a] != [r["rmse"] for r in c]
+
+
+def test_the_oracle_plans_with_the_truth():
+    """The column is the velocity the planner uses: the oracle's is the true current's."""
+    from stmcts.planners.oracle import Oracle
+
+    c = cfg("bias", 2.0, 0.9)
+    m = run_mission(dataclasses.replace(c, planner=Oracle(iterations=10))).metrics
+    assert [r["forecast_error"] for r in m] == [0.0] * len(m)
+    assert all(r["forecast_error"] > 0.0 for r in run_mission(c).metrics)
