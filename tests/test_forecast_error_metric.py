@@ -2,7 +2,6 @@
 hotspot's centre against the true current's there; and short missions with the transport
 model's correlated displacement errors."""
 
-
 import dataclasses
 
 import numpy as np
