@@ -19,7 +19,13 @@ from the same prior, and at the step's end it becomes the estimate ê_{t−1}, P
 carries it ahead: b̂(k) = ρ^(k−t+1) ê_{t−1} for k ≥ t (ρ = 0 leaves nothing to learn about
 steps to come), and the past steps keep their estimates.
 
-The corrected forecast v̂(k, x) − b̂(k) is what the model and the planners' look-ahead are
+The estimate is the error where the samples are. At a point x it carries over by the error's
+spatial correlation, b̂(k, x) = r(x − x̄) b̂(k), the conditional mean of a Gaussian error field
+given its value at x̄, the newest samples' centre: r = 1 under ``bias``, the SE correlation at
+``forecast.error_lengthscale`` under ``field``, and 0 under ``cell``, which shares nothing
+between cells. (The filter itself places the older samples with the uniform estimates.)
+
+The corrected forecast v̂(k, x) − b̂(k, x) is what the model and the planners' look-ahead are
 given. Nothing here sees the truth. The values are scaled by the root mean square of every
 sample so far, as the GP scales its own, so that a window far from the hotspot, noise only,
 stays noise rather than being scaled up into a signal.
@@ -135,6 +141,7 @@ class BiasCorrectedForecast:
         self._now = 0
         self._sum2, self._count = 0.0, 0
         self.errors: dict[int, np.ndarray] = {}  # ê_k [m per step], the latest being revised
+        self.where: dict[int, np.ndarray] = {}  # where each was made: the newest samples' centre [m]
         self.covariance = np.zeros((2, 2))  # of the latest
         self._final: tuple[np.ndarray, np.ndarray] | None = None  # ê, P of the step before the latest
         self._grids: dict[int, np.ndarray] = {}
@@ -156,10 +163,28 @@ class BiasCorrectedForecast:
         first estimate; then 0, the filter's residuals taken as independent between steps."""
         return self._rho if self.latest < 0 else 0.0
 
-    def error_estimate(self, k: int) -> np.ndarray:
-        """b̂(k), which :meth:`__call__` subtracts at step k: the transport model moves its samples
-        again when the estimate of a step it carried them through changes."""
-        return self.bias(k)
+    def error_estimate(self, k: int, xy: np.ndarray) -> np.ndarray:
+        """(n, 2) [m per step]: what :meth:`__call__` subtracts at step k at the points xy (n, 2);
+        the transport model moves its samples again when the estimate of a step it carried them
+        through changes."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        b = self.bias(k)
+        r = self._reach(k, xy)
+        return np.broadcast_to(b, xy.shape) if r is None else b[None, :] * r[:, None]
+
+    def _reach(self, k: int, xy: np.ndarray) -> np.ndarray | None:
+        """The error's correlation between the points xy and where step k's estimate was made
+        (the newest samples' centre), by which the estimate carries over: E[e(x) | e(x̄)] =
+        r(x − x̄) e(x̄). None for ``bias`` (r = 1 everywhere); 0 for ``cell``, which shares
+        nothing between cells."""
+        kind = str(self.kind)
+        if kind == "bias":
+            return None
+        if kind == "cell" or not self.where:
+            return np.zeros(xy.shape[0])
+        at = self.where.get(k, self.where[max(self.where)])
+        d = xy - at
+        return np.exp(-0.5 * np.sum(d * d, axis=1) / self.lengthscale**2)
 
     @property
     def latest(self) -> int:
@@ -167,7 +192,8 @@ class BiasCorrectedForecast:
         return max(self.errors, default=-1)
 
     def bias(self, k: int) -> np.ndarray:
-        """b̂(k) (2,) [m per step]: step k's estimate, or the latest carried ahead by the AR(1)."""
+        """b̂(k) (2,) [m per step] where it was made: step k's estimate, or the latest carried
+        ahead by the AR(1)."""
         if k in self.errors:
             return self.errors[k]
         last = self.latest
@@ -176,11 +202,15 @@ class BiasCorrectedForecast:
         return self.errors[last] * self._rho ** (k - last)
 
     def __call__(self, t: int, xy: np.ndarray) -> np.ndarray:
-        return np.asarray(self.base(t, xy), dtype=float) - self.bias(t)
+        return np.asarray(self.base(t, xy), dtype=float) - self.error_estimate(t, xy)
 
     def on_grid(self, t: int) -> np.ndarray:
         if t not in self._grids:
-            self._grids[t] = self.base.on_grid(t) - self.bias(t)
+            base = self.base.on_grid(t)
+            if str(self.kind) == "bias":
+                self._grids[t] = base - self.bias(t)
+            else:
+                self._grids[t] = base - self.error_estimate(t, self.grid.points()).reshape(base.shape)
         return self._grids[t]
 
     def observe(self, X: np.ndarray, y: np.ndarray, t: int) -> None:
@@ -210,6 +240,7 @@ class BiasCorrectedForecast:
             self._final = (self.errors[self.latest], self.covariance)
         for k in [k for k in self.errors if k < t - self.memory]:
             del self.errors[k]
+            self.where.pop(k, None)
 
     def _revise(self, t: int) -> None:
         """ê_{t−1}, P_{t−1} from its prior and the samples held (module docstring)."""
@@ -222,6 +253,8 @@ class BiasCorrectedForecast:
         ages = t - self._t
         new, old = ages == 0, ages >= 1
         scale = math.sqrt(self._sum2 / self._count)
+        if new.any():
+            self.where[t - 1] = self._X[new].mean(axis=0)
         if not new.any() or not old.any() or scale == 0.0:
             self.errors[t - 1], self.covariance = prior_mean, prior_cov
         else:

@@ -165,11 +165,11 @@ class Revising:
     def __init__(self):
         self.estimates = {}
 
-    def error_estimate(self, k):
-        return self.estimates.get(k, np.zeros(2))
+    def error_estimate(self, k, xy):
+        return np.tile(self.estimates.get(k, np.zeros(2)), (np.asarray(xy).reshape(-1, 2).shape[0], 1))
 
     def __call__(self, t, xy):
-        return np.tile(np.array([1.0, 0.5]) - self.error_estimate(t), (np.asarray(xy).reshape(-1, 2).shape[0], 1))
+        return np.array([1.0, 0.5]) - self.error_estimate(t, xy)
 
 
 @pytest.mark.parametrize("displacement", ["independent", "correlated"])
@@ -194,6 +194,27 @@ def test_the_transport_model_moves_its_samples_again_when_an_estimate_is_revised
         if t >= 2:
             forecast.estimates[t - 2] = forecast.estimates[t - 2] + rng.normal(0, 0.1, 2)
     post = model.at(6)
-    expected = np.vstack([X + sum(np.array([1.0, 0.5]) - forecast.error_estimate(k) for k in range(t0, 6))
+    expected = np.vstack([X + sum(np.array([1.0, 0.5]) - forecast.estimates.get(k, np.zeros(2)) for k in range(t0, 6))
                           for t0, X in taken])
     assert np.allclose(post.X_, expected, atol=1e-12)
+
+
+def test_a_field_errors_estimate_carries_over_by_its_correlation():
+    """Under ``field`` the estimate made at the newest samples' centre x̄ applies at x by
+    r(x − x̄) = exp(−|x − x̄|²/2L²), the conditional mean of the error field; under ``cell``, not
+    at all; on the grid as at points."""
+    from stmcts.world.currents import RotatingUniformCurrent
+    from stmcts.world.forecast import ForecastCurrent
+    from stmcts.world.grid import Grid
+
+    grid = Grid(-75.0, 75.0, 1.0)
+    for kind in ("field", "cell"):
+        base = ForecastCurrent(RotatingUniformCurrent(), grid, np.random.SeedSequence(1), 2.0, kind, 30.0, 0.9)
+        f = BiasCorrectedForecast(base, 8, L, SF2, SN2)
+        f.errors[3], f.where[3] = np.array([1.0, -2.0]), np.array([10.0, 5.0])
+        xy = np.array([[10.0, 5.0], [40.0, 5.0], [10.0, -55.0]])
+        r = np.exp(-0.5 * np.array([0.0, 900.0, 3600.0]) / 900.0) if kind == "field" else np.zeros(3)
+        assert np.allclose(f.error_estimate(3, xy), r[:, None] * np.array([1.0, -2.0]), atol=1e-15)
+        assert np.allclose(f(4, xy), base(4, xy) - 0.9 * r[:, None] * np.array([1.0, -2.0]), atol=1e-12)
+        idx = np.array([(5 + 75) * 151 + (10 + 75), (5 + 75) * 151 + (40 + 75)])  # rows of grid.points()
+        assert np.allclose(f.on_grid(4).reshape(-1, 2)[idx], f(4, grid.points()[idx]), atol=1e-12)

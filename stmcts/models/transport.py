@@ -120,7 +120,7 @@ class TransportModel:
         self._next_id = 0
         self._visits: list[tuple[int, np.ndarray, np.ndarray]] = []  # (step, ids, cells) carried, `cell` only
         self._blurs = None  # (step, n, what _blur returned): the held samples' blur, kept within a step
-        self._used: dict[int, np.ndarray] = {}  # a corrected forecast's error estimate each step was carried with
+        self._used: dict = {}  # step -> (ids, positions, a corrected forecast's error estimate there) carried with
 
     # ------------------------------------------------------------------------------------------
     def _extra_noise(self, ages: np.ndarray) -> np.ndarray:
@@ -139,9 +139,9 @@ class TransportModel:
         if self._now < t and callable(estimate):
             self._replace(estimate)
         while self._now < t:
-            if callable(estimate):
-                self._used[self._now] = np.asarray(estimate(self._now), dtype=float).copy()
-                self._used.pop(self._now - self.memory - 1, None)
+            if callable(estimate) and s.n:
+                self._used[self._now] = (self._ids.copy(), s.X.copy(), np.asarray(estimate(self._now, s.X), dtype=float))
+            self._used.pop(self._now - self.memory - 1, None)
             if s.n and self._correlated and self._cells is not None:
                 self._visits.append((self._now, self._ids.copy(), cell_index(*self._cells, s.X)))
                 del self._visits[: -self.memory]
@@ -162,20 +162,24 @@ class TransportModel:
 
     def _replace(self, estimate) -> None:
         """Move the held samples by what a corrected forecast (stmcts.correction) has learnt since
-        of the steps they were carried through: a step k carried with the estimate b̂_k of its
-        error, now ê_k, moved them by ê_k − b̂_k too far."""
+        of the steps they were carried through: a step k that carried a sample from p with the
+        estimate b̂_k(p) of its error, now ê_k(p), moved it by ê_k(p) − b̂_k(p) too far."""
         s, moved = self.s, False
-        for k, used in self._used.items():
-            delta = np.asarray(estimate(k), dtype=float) - used
+        for k, (ids, P, used) in self._used.items():
+            now = np.asarray(estimate(k, P), dtype=float)
+            delta = now - used
             if s.n and np.any(delta != 0.0):
+                pos = np.minimum(np.searchsorted(self._ids, ids), s.n - 1)
+                held = self._ids[pos] == ids
                 X = s.X.copy()
-                X[s.t <= k] -= delta
+                X[pos[held]] -= delta[held]
                 s.X = X
                 j = k - (self._now - len(self._moves))
                 if 0 <= j < len(self._moves):
-                    self._moves[j] = self._moves[j] - delta
+                    uniform = bool(np.all(delta == delta[0]))
+                    self._moves[j] = self._moves[j] - (delta[0] if uniform else delta.mean(axis=0))
                 moved = True
-            self._used[k] = used + delta
+            self._used[k] = (ids, P, now)
         if moved:
             s.invalidate()
             self._post = None
