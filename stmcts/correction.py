@@ -125,9 +125,13 @@ class BiasCorrectedForecast:
     memory: steps of samples the likelihood uses (``forecast.correction_memory``).
     lengthscale, signal_var, noise_var: the GP's hyperparameters (``gp.*``; signal and noise in
     units of the scaled values).
+    sensor_noise_std: the sensor's noise std [units of the values]: the likelihood's noise is
+    at least what it leaves in the scaled values, so that a robot far from the hotspot, whose
+    samples are noise, does not align noise.
     """
 
-    def __init__(self, base, memory: int, lengthscale: float, signal_var: float, noise_var: float):
+    def __init__(self, base, memory: int, lengthscale: float, signal_var: float, noise_var: float,
+                 sensor_noise_std: float = 0.0):
         self.base = base
         self.memory = int(memory)
         self.kind, self.grid = getattr(base, "kind", "field"), getattr(base, "grid", None)
@@ -135,6 +139,7 @@ class BiasCorrectedForecast:
         self._sigma = float(getattr(base, "noise_std", 0.0))
         self._rho = float(getattr(base, "persistence", 0.0))
         self._gp = (float(lengthscale), float(signal_var), float(noise_var))
+        self._sensor = float(sensor_noise_std)
         self._X = np.zeros((0, 2))  # the held samples, carried by the base forecast to step self._now
         self._t = np.zeros(0, dtype=np.int64)
         self._y = np.zeros(0)
@@ -265,14 +270,16 @@ class BiasCorrectedForecast:
             Z = self._X[old] - behind[np.minimum(a, behind.shape[0] - 1)]
             every = slice(None, None, -(-Z.shape[0] // MAX_OLD))
             y = self._y / scale
+            length, signal, noise = self._gp
+            noise = max(noise, (self._sensor / scale) ** 2)  # values all noise: no signal to align
             self.errors[t - 1], self.covariance = shift_posterior(
-                self._X[new], y[new], Z[every], y[old][every], prior_mean, prior_cov, *self._gp)
+                self._X[new], y[new], Z[every], y[old][every], prior_mean, prior_cov, length, signal, noise)
         self._grids.clear()
 
 
 def corrected(forecast, correction: Correction | str, memory: int, lengthscale: float, signal_var: float,
-              noise_var: float):
+              noise_var: float, sensor_noise_std: float = 0.0):
     """The forecast the model and the planners are given: `forecast` itself with ``none``."""
     if Correction(correction) is Correction.none:
         return forecast
-    return BiasCorrectedForecast(forecast, memory, lengthscale, signal_var, noise_var)
+    return BiasCorrectedForecast(forecast, memory, lengthscale, signal_var, noise_var, sensor_noise_std)

@@ -207,7 +207,7 @@ def run_mission(
     truth_field = build_field(cfg)
     given = make_forecast(cfg, build_forecast_base(cfg, current), grid, ss[STREAM_FORECAST])
     forecast = corrected(given, cfg.forecast.correction, cfg.forecast.correction_memory, cfg.gp.lengthscale,
-                         cfg.gp.signal_var, cfg.gp.noise_var)  # what the model and the planners use
+                         cfg.gp.signal_var, cfg.gp.noise_var, cfg.sensor.noise_std)  # what the model and the planners use
     learns = forecast is not given
     sensor = Sensor(cfg.sensor.noise_std, ss[STREAM_SENSOR])
     library = make_library(cfg)

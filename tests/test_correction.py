@@ -218,3 +218,17 @@ def test_a_field_errors_estimate_carries_over_by_its_correlation():
         assert np.allclose(f(4, xy), base(4, xy) - 0.9 * r[:, None] * np.array([1.0, -2.0]), atol=1e-12)
         idx = np.array([(5 + 75) * 151 + (10 + 75), (5 + 75) * 151 + (40 + 75)])  # rows of grid.points()
         assert np.allclose(f.on_grid(4).reshape(-1, 2)[idx], f(4, grid.points()[idx]), atol=1e-12)
+
+
+def test_samples_of_noise_align_nothing():
+    """A robot far from any hotspot samples the sensor's noise alone: the estimate stays at its
+    prior, which the AR(1) pulls to 0, instead of wandering with the noise."""
+    base = UniformForecast([1.0, 0.5], 2.0, 0.9, 40, 0)
+    f = BiasCorrectedForecast(base, 8, L, SF2, SN2, sensor_noise_std=0.01)
+    rng = np.random.default_rng(0)
+    for t in range(30):
+        for _ in range(3):
+            X = rng.uniform(-20, 20, 2) + np.outer(np.linspace(-2.5, 2.5, 6), [1.0, 0.0])
+            f.observe(X, 0.01 * rng.standard_normal(6), t)
+    norms = [np.linalg.norm(f.errors[k]) for k in range(22, 29)]
+    assert max(norms) < 1.0, norms
