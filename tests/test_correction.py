@@ -232,3 +232,16 @@ def test_samples_of_noise_align_nothing():
             f.observe(X, 0.01 * rng.standard_normal(6), t)
     norms = [np.linalg.norm(f.errors[k]) for k in range(22, 29)]
     assert max(norms) < 1.0, norms
+
+
+def test_correlated_displacement_under_a_learning_forecast():
+    """The transport model reads a corrected forecast's error law once a step: its law changes
+    after every action, and a step's samples added under another law than their elders'
+    factorisation left a covariance that is not positive definite."""
+    from stmcts.models.transport import TransportModel
+
+    cfg = Config(seed=15, mission=MissionConfig(steps=12), planner=MPTS(iterations=30),
+                 model=TransportModel(memory=10, displacement="correlated"),
+                 forecast=ForecastConfig(noise_std=2.0, error="bias", error_persistence=0.9, correction="bias"))
+    metrics = run_mission(cfg).metrics
+    assert len(metrics) == 12 and all(np.isfinite(r["nlpd"]) for r in metrics)

@@ -120,17 +120,27 @@ class TransportModel:
         self._next_id = 0
         self._visits: list[tuple[int, np.ndarray, np.ndarray]] = []  # (step, ids, cells) carried, `cell` only
         self._blurs = None  # (step, n, what _blur returned): the held samples' blur, kept within a step
+        self._law_of: tuple[int, float, float] | None = None  # (step, std, ρ): the error law, read once a step
         self._used: dict = {}  # step -> (ids, positions, a corrected forecast's error estimate there) carried with
 
     # ------------------------------------------------------------------------------------------
     def _extra_noise(self, ages: np.ndarray) -> np.ndarray:
         """Each sample's added noise variance (normalised units) for its age (module docstring)."""
         f = self.ctx.forecast
-        std = float(getattr(f, "noise_std", 0.0))
+        std, rho = self._law()
         if std == 0.0:
             return np.zeros(ages.shape)
-        s2 = std**2 * position_variance_steps(ages, str(getattr(f, "kind", "field")), float(getattr(f, "persistence", 0.0)))
+        s2 = std**2 * position_variance_steps(ages, str(getattr(f, "kind", "field")), rho)
         return 2.0 * self.signal_var * s2 / (self.lengthscale**2 + s2)
+
+    def _law(self) -> tuple[float, float]:
+        """(std, ρ) of the forecast's error, read once a step: a corrected forecast's
+        (stmcts.correction) changes as it learns, and the samples of one step must be added to
+        the factor under the law its older samples were factorised with."""
+        if self._law_of is None or self._law_of[0] != self._now:
+            f = self.ctx.forecast
+            self._law_of = (self._now, float(getattr(f, "noise_std", 0.0)), float(getattr(f, "persistence", 0.0)))
+        return self._law_of[1], self._law_of[2]
 
     def _advance(self, t: int) -> None:
         """Carry every sample to step t and drop the ones older than `memory`."""
@@ -210,13 +220,13 @@ class TransportModel:
     def _error_law(self):
         """(σ², r, ρ) of the forecast's error (stmcts.world.forecast), None for a perfect one."""
         f = self.ctx.forecast
-        std = float(getattr(f, "noise_std", 0.0))
+        std, rho = self._law()
         if std == 0.0:
             return None
         grid = getattr(f, "grid", None)
         r = error_correlation(str(getattr(f, "kind", "field")), float(getattr(f, "lengthscale", 30.0)),
                               float(getattr(grid, "spacing", 1.0)))
-        return std * std, r, float(getattr(f, "persistence", 0.0))
+        return std * std, r, rho
 
     @property
     def _cells(self) -> tuple[float, float, int] | None:
