@@ -216,7 +216,8 @@ def run_mission(
                                  cfg.mission.actions_per_step))
     # the velocity the planner carries the hotspot with (MPTS: the forecast; the oracle: the truth);
     # for a planner that reads none, the forecast it is given
-    used = planner.point_velocity() if callable(getattr(planner, "point_velocity", None)) else forecast
+    used = planner.point_velocity() if callable(getattr(planner, "point_velocity", None)) else None
+    used = forecast if used is None else used
     model = build_model(cfg)
     model.reset(ModelContext(lambda: make_gp(cfg.gp), cfg.gp.optimize, grid, forecast, cfg.sensor.noise_std,
                              cfg.mission.actions_per_step))
