@@ -17,18 +17,14 @@ import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dpotrf, dpotri, dpotrs
 
-# The kernels and the factors have their own modules; their names stay importable from here.
-from stmcts.factors import (  # noqa: F401
+from stmcts.factors import (
     TRIANGULAR_PRODUCT_MIN_N,
     CholeskyFactor,
     InverseFactor,
     grow_factor,
-    grown_rows,
-    lower_solve,
-    lower_times,
     robust_cholesky,
 )
-from stmcts.kernels import axis_kernel, lower_blocks, mean_grid, se_kernel, se_kernel_lower, sq_dist  # noqa: F401
+from stmcts.kernels import axis_kernel, mean_grid, se_kernel, sq_dist
 
 _LOG_2PI = np.log(2.0 * np.pi)
 

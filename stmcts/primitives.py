@@ -14,7 +14,7 @@ from functools import cached_property
 import numpy as np
 
 from stmcts.dubins import DubinsPath, shortest_path
-from stmcts.gp import se_kernel
+from stmcts.kernels import se_kernel
 
 
 def endpoint_angles(count: int, divisions: int) -> np.ndarray:

@@ -22,7 +22,9 @@ import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dposv, dpotrf, dpstrf, dtrtri
 
-from stmcts.gp import GaussianProcess, robust_cholesky, se_kernel
+from stmcts.factors import robust_cholesky
+from stmcts.gp import GaussianProcess
+from stmcts.kernels import se_kernel
 from stmcts.primitives import PrimitiveLibrary
 from stmcts.world.grid import Bilinear
 

@@ -103,7 +103,7 @@ def test_lml_and_gradient_match_sklearn_and_finite_differences():
 
 def test_the_optimisers_objective_matches_sklearn_over_many_thetas():
     """GaussianProcess._objective (LAPACK direct, trace identities) is what L-BFGS-B sees."""
-    from stmcts.gp import sq_dist
+    from stmcts.kernels import sq_dist
 
     X, y = _data(30, seed=2)
     gp = GaussianProcess(normalize_y=False).fit(X, y)
@@ -243,7 +243,7 @@ def test_failed_optimiser_keeps_previous_hyperparameters(monkeypatch):
 def test_lower_times_is_the_product_with_a_lower_triangular_factor():
     """lower_times (BLAS trmm from TRIANGULAR_PRODUCT_MIN_N samples on) equals F @ B, also for
     a factor that is a view into a larger buffer (the long-memory models')."""
-    from stmcts.gp import TRIANGULAR_PRODUCT_MIN_N, lower_times
+    from stmcts.factors import TRIANGULAR_PRODUCT_MIN_N, lower_times
 
     rng = np.random.default_rng(0)
     for n in (5, TRIANGULAR_PRODUCT_MIN_N + 44):
@@ -259,7 +259,7 @@ def test_lower_solve_and_the_factors_against_dense_inverses():
     """lower_solve (BLAS dtrsm on the factor where it lies) equals inv(L) @ B and inv(L).T @ B,
     for a factor that is a view into a larger buffer whose other entries are not zero, and for
     vectors; CholeskyFactor's products, rows and dense form equal those of inv(L) diag(w)."""
-    from stmcts.gp import CholeskyFactor, InverseFactor, lower_solve
+    from stmcts.factors import CholeskyFactor, InverseFactor, lower_solve
 
     rng = np.random.default_rng(1)
     n = 300
@@ -291,7 +291,9 @@ def test_var_grid_far_from_the_data_is_the_prior_within_its_tolerance():
     PRIOR_VARIANCE_TOL σ_f²: there it returns σ_f², elsewhere the same variance as without the
     skip; without it var_grid equals the dense inverse factor's variance at every point (the
     independent reference), with it within the tolerance of that, and some points are skipped."""
-    from stmcts.gp import PRIOR_VARIANCE_TOL, CholeskyFactor, se_kernel, var_grid
+    from stmcts.factors import CholeskyFactor
+    from stmcts.gp import PRIOR_VARIANCE_TOL, var_grid
+    from stmcts.kernels import se_kernel
 
     rng = np.random.default_rng(2)
     X = rng.uniform(-70, -20, (300, 2))  # data in one corner of the grid

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg.lapack import dpotrf
 
-from stmcts.gp import grown_rows, lower_solve, robust_cholesky
+from stmcts.factors import grown_rows, lower_solve, robust_cholesky
 
 SPARE = 64  # rows of room kept beyond n in the factor's buffer (a step's actions fit)
 

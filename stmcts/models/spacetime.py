@@ -25,7 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from stmcts.components import check, finite, positive
-from stmcts.gp import CholeskyFactor, Posterior, lower_blocks, se_kernel
+from stmcts.factors import CholeskyFactor
+from stmcts.gp import Posterior
+from stmcts.kernels import lower_blocks, se_kernel
 from stmcts.models.protocol import ModelContext
 from stmcts.models.samples import Samples
 

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from stmcts.components import ConfigError
-from stmcts.gp import GaussianProcess, lower_solve, se_kernel
+from stmcts.factors import lower_solve
+from stmcts.gp import GaussianProcess
+from stmcts.kernels import se_kernel
 from stmcts.models.displacement import age_table, error_correlation, expected_se
 from stmcts.models.protocol import ModelContext
 from stmcts.models.transport import TransportModel, position_variance_steps

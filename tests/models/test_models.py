@@ -11,8 +11,9 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel
 
 from stmcts.config import Config, MissionConfig
-from stmcts.gp import GaussianProcess, se_kernel
+from stmcts.gp import GaussianProcess
 from stmcts.io import tables
+from stmcts.kernels import se_kernel
 from stmcts.mission import EXACT_VARIANCE_MAX_N, make_library, nlpd, predictive_variance_on_grid, run_mission
 from stmcts.models.protocol import ModelContext
 from stmcts.models.spacetime import SpaceTimeModel
@@ -172,7 +173,8 @@ def test_the_long_memory_kernel_matrices_are_built_in_the_triangle_their_factori
     factor of a matrix that needs jitter (repeated points, no noise), zeros above and all."""
     from scipy.linalg.lapack import dpotrf
 
-    from stmcts.gp import robust_cholesky, se_kernel_lower
+    from stmcts.factors import robust_cholesky
+    from stmcts.kernels import se_kernel_lower
     from stmcts.models.samples import Samples
 
     fc = ForecastCurrent(VortexCurrent(), Grid(), spawn_streams(5)[0], 0.0)
