@@ -34,6 +34,7 @@ stays noise rather than being scaled up into a signal.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from enum import StrEnum
 
 import numpy as np
@@ -57,17 +58,17 @@ SPAN = 3.0
 MAX_OLD = 64
 
 
-def shift_log_likelihood(new: np.ndarray, y_new: np.ndarray, old: np.ndarray, y_old: np.ndarray, shifts: np.ndarray,
-                         lengthscale: float, signal_var: float, noise_var: float) -> np.ndarray:
-    """log p(y | e) up to a constant, (m,) for the shifts e (m, 2): the GP with kernel
-    σ_f² exp(−|x − x'|²/2l²) + σ_n² δ over the newest samples y_new at `new` (n0, 2) and the
-    older ones y_old at `old` − e (n1, 2).
+def shift_likelihood(new: np.ndarray, y_new: np.ndarray, old: np.ndarray, y_old: np.ndarray, lengthscale: float,
+                     signal_var: float, noise_var: float) -> Callable[[np.ndarray], np.ndarray]:
+    """log p(y | e) up to a constant, as a function of the shifts e (m, 2) -> (m,): the GP with
+    kernel σ_f² exp(−|x − x'|²/2l²) + σ_n² δ over the newest samples y_new at `new` (n0, 2) and
+    the older ones y_old at `old` − e (n1, 2).
 
-    Only the block between the two groups moves, so the older ones' factor L_C is made once:
+    Only the block between the two groups moves, so the older ones' factor L_C is made once, here:
     with V = L_C⁻¹ K(old − e, new) and z = L_C⁻¹ y_old, the newest given the older have the
     covariance S = K(new, new) + σ_n² I − VᵀV and the residual r = y_new − Vᵀz, and
     log p(y | e) = −½ rᵀS⁻¹r − ½ log |S| plus terms without e. Every shift at once."""
-    m, n0, n1 = shifts.shape[0], new.shape[0], old.shape[0]
+    n0, n1 = new.shape[0], old.shape[0]
     inv = 0.5 / lengthscale**2
     C = signal_var * np.exp(-inv * sq_dist(old, old))
     C[np.diag_indices_from(C)] += noise_var
@@ -78,32 +79,36 @@ def shift_log_likelihood(new: np.ndarray, y_new: np.ndarray, old: np.ndarray, y_
     # K(old − e, new) (m, n1, n0), with |x − x' + e|² = |x − x'|² + 2 e·(x − x') + |e|²
     diff = (new[None, :, :] - old[:, None, :]).reshape(n1 * n0, 2)
     base = -inv * np.sum(diff * diff, axis=1)
-    exponent = base[None, :] - inv * (2.0 * (shifts @ diff.T) + np.sum(shifts * shifts, axis=1)[:, None])
-    Bt = signal_var * np.exp(exponent).reshape(m, n1, n0)
-    V = solve_triangular(L, Bt.transpose(1, 0, 2).reshape(n1, m * n0), lower=True, check_finite=False)
-    V = V.reshape(n1, m, n0).transpose(1, 0, 2)  # (m, n1, n0)
-    Vt = V.transpose(0, 2, 1)
-    S = A[None] - Vt @ V
-    r = y_new[None] - Vt @ z
-    LS = np.linalg.cholesky(S)
-    w = np.linalg.solve(LS, r[..., None])[..., 0]
-    return -0.5 * np.sum(w * w, axis=1) - np.sum(np.log(np.diagonal(LS, axis1=1, axis2=2)), axis=1)
+
+    def log_likelihood(shifts: np.ndarray) -> np.ndarray:
+        m = shifts.shape[0]
+        exponent = base[None, :] - inv * (2.0 * (shifts @ diff.T) + np.sum(shifts * shifts, axis=1)[:, None])
+        Bt = signal_var * np.exp(exponent).reshape(m, n1, n0)
+        V = solve_triangular(L, Bt.transpose(1, 0, 2).reshape(n1, m * n0), lower=True, check_finite=False)
+        V = V.reshape(n1, m, n0).transpose(1, 0, 2)  # (m, n1, n0)
+        Vt = V.transpose(0, 2, 1)
+        S = A[None] - Vt @ V
+        r = y_new[None] - Vt @ z
+        LS = np.linalg.cholesky(S)
+        w = np.linalg.solve(LS, r[..., None])[..., 0]
+        return -0.5 * np.sum(w * w, axis=1) - np.sum(np.log(np.diagonal(LS, axis1=1, axis2=2)), axis=1)
+
+    return log_likelihood
 
 
-def shift_posterior(new, y_new, old, y_old, prior_mean: np.ndarray, prior_cov: np.ndarray, lengthscale: float,
-                    signal_var: float, noise_var: float) -> tuple[np.ndarray, np.ndarray]:
-    """Mean (2,) and covariance (2, 2) of the shift e of :func:`shift_log_likelihood` under the
-    prior N(prior_mean, prior_cov): on NODES² nodes over ±SPAN prior stds, then on as many over
-    ±1.5 of those spacings around the first grid's mean (the second grid's weights give the
-    result)."""
+def shift_posterior(log_likelihood: Callable[[np.ndarray], np.ndarray], prior_mean: np.ndarray,
+                    prior_cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean (2,) and covariance (2, 2) of the shift e given its log likelihood
+    (:func:`shift_likelihood`) and the prior N(prior_mean, prior_cov): on NODES² nodes over ±SPAN
+    prior stds, then on as many over ±1.5 of those spacings around the first grid's mean (the
+    second grid's weights give the result)."""
     P = np.linalg.inv(prior_cov)
     centre, half = np.asarray(prior_mean, dtype=float), SPAN * math.sqrt(np.linalg.eigvalsh(prior_cov)[-1])
     for _ in range(2):
         axis = np.linspace(-half, half, NODES)
         E = np.stack(np.meshgrid(centre[0] + axis, centre[1] + axis, indexing="ij"), axis=-1).reshape(-1, 2)
         R = E - prior_mean
-        logp = shift_log_likelihood(new, y_new, old, y_old, E, lengthscale, signal_var, noise_var)
-        logp -= 0.5 * np.einsum("ai,ij,aj->a", R, P, R)
+        logp = log_likelihood(E) - 0.5 * np.einsum("ai,ij,aj->a", R, P, R)
         w = np.exp(logp - np.max(logp))
         w /= w.sum()
         centre = w @ E
@@ -147,8 +152,7 @@ class BiasCorrectedForecast:
         self._sum2, self._count = 0.0, 0
         self.errors: dict[int, np.ndarray] = {}  # ê_k [m per step], the latest being revised
         self.where: dict[int, np.ndarray] = {}  # where each was made: the newest samples' centre [m]
-        self.covariance = np.zeros((2, 2))  # of the latest
-        self._final: tuple[np.ndarray, np.ndarray] | None = None  # ê, P of the step before the latest
+        self.covariances: dict[int, np.ndarray] = {}  # P_k [(m per step)²]
         self._grids: dict[int, np.ndarray] = {}
 
     @property
@@ -159,7 +163,7 @@ class BiasCorrectedForecast:
         filtered steps before it, whose errors are nearer p)."""
         if self.latest < 0:
             return self._sigma
-        p = 0.5 * float(np.trace(self.covariance))
+        p = 0.5 * float(np.trace(self.covariances[self.latest]))
         return math.sqrt(self._sigma**2 * (1.0 - self._rho**2) + self._rho**2 * p)
 
     @property
@@ -233,25 +237,23 @@ class BiasCorrectedForecast:
             self._revise(t)
 
     def _carry(self, t: int) -> None:
-        """Carry the held samples to step t with the base forecast, drop those past memory, and
-        fix the estimate of the step before the one now revised."""
+        """Carry the held samples to step t with the base forecast, and drop the samples and the
+        estimates past memory."""
         while self._now < t:
             if self._X.shape[0]:
                 self._X = self._X + np.asarray(self.base(self._now, self._X), dtype=float)
             self._now += 1
         keep = self._now - self._t < self.memory
         self._X, self._t, self._y = self._X[keep], self._t[keep], self._y[keep]
-        if self.latest >= 0:
-            self._final = (self.errors[self.latest], self.covariance)
         for k in [k for k in self.errors if k < t - self.memory]:
-            del self.errors[k]
+            del self.errors[k], self.covariances[k]
             self.where.pop(k, None)
 
     def _revise(self, t: int) -> None:
         """ê_{t−1}, P_{t−1} from its prior and the samples held (module docstring)."""
         s2, rho = self._sigma**2, self._rho
-        if t - 2 in self.errors and self._final is not None:
-            mean, P = self._final
+        if t - 2 in self.errors:
+            mean, P = self.errors[t - 2], self.covariances[t - 2]
             prior_mean, prior_cov = rho * mean, rho * rho * P + s2 * (1.0 - rho * rho) * np.eye(2)
         else:
             prior_mean, prior_cov = np.zeros(2), s2 * np.eye(2)
@@ -261,7 +263,7 @@ class BiasCorrectedForecast:
         if new.any():
             self.where[t - 1] = self._X[new].mean(axis=0)
         if not new.any() or not old.any() or scale == 0.0:
-            self.errors[t - 1], self.covariance = prior_mean, prior_cov
+            self.errors[t - 1], self.covariances[t - 1] = prior_mean, prior_cov
         else:
             # the older samples placed by the estimates before step t − 1: x̂ − Σ_{k=t−a}^{t−2} ê_k
             known = np.array([self.bias(k) for k in range(t - self.memory, t - 1)]).reshape(-1, 2)
@@ -272,8 +274,8 @@ class BiasCorrectedForecast:
             y = self._y / scale
             length, signal, noise = self._gp
             noise = max(noise, (self._sensor / scale) ** 2)  # values all noise: no signal to align
-            self.errors[t - 1], self.covariance = shift_posterior(
-                self._X[new], y[new], Z[every], y[old][every], prior_mean, prior_cov, length, signal, noise)
+            likelihood = shift_likelihood(self._X[new], y[new], Z[every], y[old][every], length, signal, noise)
+            self.errors[t - 1], self.covariances[t - 1] = shift_posterior(likelihood, prior_mean, prior_cov)
         self._grids.clear()
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from stmcts.config import Config, ForecastConfig, MissionConfig
-from stmcts.correction import BiasCorrectedForecast, Correction, corrected, shift_log_likelihood, shift_posterior
+from stmcts.correction import BiasCorrectedForecast, Correction, corrected, shift_likelihood, shift_posterior
 from stmcts.mission import run_mission
 from stmcts.planners.mpts import MPTS
 
@@ -30,7 +30,7 @@ def test_shift_likelihood_is_the_gp_marginal_likelihood():
     new, y_new = blob_samples(rng, np.zeros(2), 7)
     old, y_old = blob_samples(rng, np.array([3.0, -2.0]), 15)
     shifts = rng.normal(0, 3, (6, 2))
-    ours = shift_log_likelihood(new, y_new, old, y_old, shifts, L, SF2, SN2)
+    ours = shift_likelihood(new, y_new, old, y_old, L, SF2, SN2)(shifts)
     kernel = ConstantKernel(SF2, "fixed") * RBF(L, "fixed") + WhiteKernel(SN2, "fixed")
     ref = []
     for e in shifts:
@@ -48,12 +48,12 @@ def test_grid_posterior_matches_a_dense_grid():
     old, y_old = blob_samples(rng, np.array([1.0, 1.0]), 30)
     old = old + truth  # carried too far by the error: the water sits at old − truth
     prior_mean, prior_cov = np.array([0.3, 0.0]), np.diag([1.5, 1.0])
-    mean, cov = shift_posterior(new, y_new, old, y_old, prior_mean, prior_cov, L, SF2, SN2)
+    likelihood = shift_likelihood(new, y_new, old, y_old, L, SF2, SN2)
+    mean, cov = shift_posterior(likelihood, prior_mean, prior_cov)
     axis = np.linspace(-5, 5, 301)
     E = np.stack(np.meshgrid(axis * np.sqrt(1.5) + 0.3, axis, indexing="ij"), axis=-1).reshape(-1, 2)
     R = E - prior_mean
-    logp = np.concatenate([shift_log_likelihood(new, y_new, old, y_old, E[i:i + 3000], L, SF2, SN2)
-                           for i in range(0, len(E), 3000)])
+    logp = np.concatenate([likelihood(E[i:i + 3000]) for i in range(0, len(E), 3000)])
     logp -= 0.5 * np.einsum("ai,ij,aj->a", R, np.linalg.inv(prior_cov), R)
     w = np.exp(logp - logp.max())
     w /= w.sum()
