@@ -31,6 +31,7 @@ __all__ = ["Config", "ConfigError", "to_config", "validate"]
 class ForecastKind(StrEnum):
     truth = "truth"  # the true current plus a synthetic error
     file = "file"  # another current (a forecast file) plus a synthetic error
+    persistence = "persistence"  # the latest analysis of the truth's files, forecast.latency old, plus the error
 
 
 MAX_GRID_CELLS = 4_000_000  # cells of the evaluation grid (2,001²): each field on it is 32 MB
@@ -46,9 +47,14 @@ class EnvConfig:
     grid_spacing: float = 1.0  # evaluation / prediction grid [m]
     current: Any = field(default_factory=lambda: {"_target_": "stmcts.world.currents.RotatingUniformCurrent"})
     field: Any = field(default_factory=lambda: {"_target_": "stmcts.world.fields.GaussianHotspots"})
+    # [m] each hotspot starts at a point drawn per seed, uniformly in the disc of this radius about
+    # its configured start, inside the field and over water; 0: at its configured start
+    start_scatter: float = 0.0
 
     def __post_init__(self) -> None:
         b = self.bounds
+        check(finite(self.start_scatter) and 0 <= self.start_scatter <= b[1] - b[0], "env.start_scatter",
+              self.start_scatter, f"a radius in [0, {b[1] - b[0]:g}] m (the field's width)")
         check(len(b) == 2 and all(finite(v) for v in b) and b[0] < b[1], "env.bounds", b, "[lo, hi] with finite lo < hi")
         check(max(abs(b[0]), abs(b[1])) <= 1e6, "env.bounds", b, "within [-1e6, 1e6] m")
         positive("env.grid_spacing", self.grid_spacing)
@@ -77,6 +83,10 @@ class ForecastConfig:
     # from the robot's own samples (stmcts/correction.py), for the model and the look-ahead
     correction: Correction = Correction.none
     correction_memory: int = 8  # [steps] of samples the bias is estimated from
+    # [s] persistence only: the forecast of an instant holds the latest analysis this much older;
+    # at least the look-ahead, so every forecast a decision reads was made before it (1 day: a
+    # daily analysis delivered the next day)
+    latency: float = 86400.0
 
     def __post_init__(self) -> None:
         speed("forecast.noise_std", self.noise_std, zero=True)
@@ -87,6 +97,7 @@ class ForecastConfig:
         check(2 <= m <= MAX_CORRECTION_MEMORY, "forecast.correction_memory", m, f"an integer in [2, {MAX_CORRECTION_MEMORY}]")
         if self.kind is ForecastKind.file:
             check(self.file is not None, "forecast.file", None, "a current node (_target_ and its keys) with forecast.kind=file")
+        check(finite(self.latency) and 0 <= self.latency <= 1e8, "forecast.latency", self.latency, "a number of seconds in [0, 1e8]")
 
 
 @dataclass
@@ -270,6 +281,12 @@ def build_forecast_base(cfg: Config, truth):
     """The current the forecast starts from: the truth, or forecast.file's current."""
     if cfg.forecast.kind is ForecastKind.truth:
         return truth
+    if cfg.forecast.kind is ForecastKind.persistence:
+        from stmcts.world.netcdf import FileCurrent, PersistenceForecast
+
+        check(isinstance(truth, FileCurrent), "forecast.kind", "persistence",
+              "truth, or file; persistence holds the truth's own analyses, so it needs a truth read from files (env/current=file)")
+        return PersistenceForecast(truth, cfg.forecast.latency)
     from stmcts.world.currents import Current
 
     return build(cfg.forecast.file, "forecast.file", Current, "stmcts.world.netcdf.FileCurrent")
@@ -319,6 +336,33 @@ def check_noise_against_sensor(cfg: Config, truth_field) -> None:
           "normalised data at the field's peak (below it the GP fits the noise)")
 
 
+def start_centres(cfg: Config, truth_field, land, rng: np.random.Generator) -> np.ndarray:
+    """(K, 2) the hotspots' starts: their configured ones, scattered by env.start_scatter, over
+    water (:func:`stmcts.world.land.scatter`); a ConfigError if there is none."""
+    from stmcts.world.land import scatter
+
+    centres = np.asarray(truth_field.centres(truth_field.initial()), dtype=float).reshape(-1, 2)
+    if cfg.env.start_scatter == 0.0 and land is None:
+        return centres
+    try:
+        return scatter(centres, cfg.env.start_scatter, tuple(cfg.env.bounds), land, rng)
+    except ValueError as e:
+        key = "env.start_scatter" if cfg.env.start_scatter > 0 else "env.field"
+        raise ConfigError(key, message=f"{e}: no start over water for the hotspot (move it, or scatter it over water)") from None
+
+
+def check_causal(cfg: Config, planner) -> None:
+    """A persistence forecast read at most as far ahead as its latency: a decision at step t
+    reads the forecast up to step t + h (h: the look-ahead, the step's last action's for
+    'action_index' and 'data_age'), which holds the analysis of (t + h)·dt − latency, made
+    before the decision only if h·dt <= latency."""
+    lookahead = str(getattr(planner, "lookahead", "action_index"))
+    h = int(lookahead) if lookahead.isdigit() else cfg.mission.actions_per_step - 1
+    dt = float(getattr(build_current(cfg), "seconds_per_step", 0.0))
+    check(h * dt <= cfg.forecast.latency, "forecast.latency", cfg.forecast.latency,
+          f"at least the look-ahead's {h} steps of {dt:g} s ({h * dt:g} s), so that no decision reads an analysis made after it")
+
+
 def validate(cfg: Config) -> None:
     """Build every pluggable part once (construction only: cheap, nothing written), so that a
     bad key or value fails here with one line, before anything runs; then the combinations."""
@@ -329,8 +373,15 @@ def validate(cfg: Config) -> None:
         raise ConfigError("forecast.file.start", getattr(base, "start", None),
                           f"the truth's step 0, {t_truth.astype('datetime64[s]')}, not {t_forecast.astype('datetime64[s]')}: "
                           "give both the same start (env.current.start, which scenario=netcdf_example's forecast inherits)")
-    check_noise_against_sensor(cfg, build_field(cfg))
+    truth_field = build_field(cfg)
+    check_noise_against_sensor(cfg, truth_field)
+    from stmcts.world.grid import Grid
+    from stmcts.world.land import land_of
+
+    start_centres(cfg, truth_field, land_of(truth, Grid(*cfg.env.bounds, cfg.env.grid_spacing)), np.random.default_rng(0))
     planner = build_planner(cfg)
+    if cfg.forecast.kind is ForecastKind.persistence:
+        check_causal(cfg, planner)
     from stmcts.planners.tree import TreePlanner
 
     if isinstance(planner, TreePlanner):  # how deep it may look with these primitives

@@ -4,7 +4,7 @@ a half-written file, whenever the process dies.
 
 Files: ``metrics.parquet`` (one row per time step), ``trajectory.parquet`` (one row per
 action), ``samples.parquet`` (one row per sample), ``snapshots.parquet`` (truth and estimate on
-the grid at the snapshot steps, long format) and ``manifest.json``.
+the grid at the snapshot steps, long format, and in a world with land which cells are land) and ``manifest.json``.
 """
 
 from __future__ import annotations
@@ -121,6 +121,7 @@ def _snapshots(log: MissionLog):
             x=_column(np.tile(pts[:, 0].astype(np.float32), len(steps))),
             y=_column(np.tile(pts[:, 1].astype(np.float32), len(steps))),
             **{k: _column(np.concatenate([f[k].ravel() for f in fields] or [np.zeros(0)])) for k in ("truth", "estimate")},
+            **({} if log.land is None else {"land": _column(np.tile(log.land.ravel(), len(steps)))}),
         )
     )
 

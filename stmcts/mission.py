@@ -7,6 +7,7 @@ metrics of step t are recorded and the hotspot moves, m_{t+1} = m_t + v(t, m_t).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -15,7 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from stmcts.config import Config, GPConfig, build_current, build_field, build_forecast_base, build_model, build_planner
+from stmcts.config import (Config, GPConfig, build_current, build_field, build_forecast_base, build_model, build_planner,
+                           start_centres)
 from stmcts.correction import corrected
 from stmcts.gp import Bounds, GaussianProcess
 from stmcts.models.protocol import ModelContext, checked_data_time
@@ -24,8 +26,9 @@ from stmcts.primitives import PrimitiveLibrary
 from stmcts.world.fields import in_range, nearest
 from stmcts.world.forecast import ForecastCurrent
 from stmcts.world.grid import Grid, rmse
+from stmcts.world.land import held_ashore, land_of
 from stmcts.world.sensor import Sensor
-from stmcts.world.streams import STREAM_FORECAST, STREAM_PLANNER, STREAM_SENSOR, spawn_streams
+from stmcts.world.streams import STREAM_FORECAST, STREAM_PLANNER, STREAM_SENSOR, STREAM_WORLD, keyed_generator, spawn_streams
 
 logger = logging.getLogger("stmcts")
 
@@ -43,6 +46,7 @@ class MissionLog:
     samples: list[dict] = field(default_factory=list)
     snapshots: dict[int, dict[str, np.ndarray]] = field(default_factory=dict)
     grid: Grid | None = None
+    land: np.ndarray | None = None  # (ny, nx) bool: the grid's land cells, for a world with a coast
     time_budget: TimeBudget | None = None  # the planner's plan() against its time_budget_ms, if it has one
 
 
@@ -92,6 +96,14 @@ def returned(part, method: str, value, check: Callable, *args):
 def make_forecast(cfg: Config, current, grid: Grid, stream: np.random.SeedSequence) -> ForecastCurrent:
     f = cfg.forecast
     return ForecastCurrent(current, grid, stream, f.noise_std, f.error, f.error_lengthscale, f.error_persistence)
+
+
+def with_centres(state, centres: np.ndarray):
+    """The field's state with its hotspots' centres replaced (a state with a ``centres`` field)."""
+    if not (dataclasses.is_dataclass(state) and any(f.name == "centres" for f in dataclasses.fields(state))):
+        raise MissionError(f"the field's state ({type(state).__name__}) has no centres field: a world with land, or "
+                           "env.start_scatter, needs to move the hotspots' centres")
+    return dataclasses.replace(state, centres=np.asarray(centres, dtype=float))
 
 
 def make_gp(g: GPConfig) -> GaussianProcess:
@@ -204,6 +216,8 @@ def run_mission(
     ss = spawn_streams(cfg.seed)
     planner_rng = np.random.Generator(np.random.PCG64(ss[STREAM_PLANNER]))
     current = build_current(cfg)
+    land = land_of(current, grid)  # None: no land (every world but a file current with a coast)
+    water = None if land is None else land.water.ravel()
     truth_field = build_field(cfg)
     given = make_forecast(cfg, build_forecast_base(cfg, current), grid, ss[STREAM_FORECAST])
     forecast = corrected(given, cfg.forecast.correction, cfg.forecast.correction_memory, cfg.gp.lengthscale,
@@ -224,7 +238,10 @@ def run_mission(
 
     pose = np.array([*cfg.robot.start, cfg.robot.heading], dtype=float)
     state = truth_field.initial()
-    log = MissionLog(grid=grid)
+    if cfg.env.start_scatter > 0 or land is not None:
+        starts = start_centres(cfg, truth_field, land, keyed_generator(ss[STREAM_WORLD], 0))
+        state = with_centres(state, starts)
+    log = MissionLog(grid=grid, land=None if land is None else land.cells)
     snapshot_steps = set(cfg.output.steps(cfg.mission.steps))
     label = name or planner_name(planner)
     budget = TimeBudget.of(planner)
@@ -285,12 +302,14 @@ def run_mission(
         variance = predictive_variance_on_grid(gp, grid, cfg.output.nlpd_variance == "exact").ravel()
         truth = truth_field.density(state, grid_pts)
         centres = truth_field.centres(state)
+        error, spread = (estimate, variance) if water is None else (estimate[water], variance[water])  # water cells only
         which, distance = nearest(centres, pose)
         forecast_error = velocity_error(used, current, t, centres[which])
         every = {f"hotspot{k}_{c}": float(centres[k, j]) for k in range(centres.shape[0]) for j, c in enumerate("xy")}
         log.metrics.append(
             dict(
-                planner=label, seed=cfg.seed, step=t, rmse=rmse(estimate, truth), nlpd=nlpd(truth, estimate, variance),
+                planner=label, seed=cfg.seed, step=t, rmse=rmse(error, truth if water is None else truth[water]),
+                nlpd=nlpd(truth if water is None else truth[water], error, spread),
                 distance=distance, forecast_error=forecast_error, nearest_hotspot=which,
                 lost=not in_range(truth_field, state, pose, cfg.sensor.noise_std),
                 relocated=relocated,
@@ -312,7 +331,10 @@ def run_mission(
             on_step(log)
         if bar is not None:
             bar.update(1)
-        state = truth_field.advance(state, current, t)
+        moved = truth_field.advance(state, current, t)
+        if land is not None:  # the spill stops at the coast
+            moved = with_centres(moved, held_ashore(truth_field.centres(state), truth_field.centres(moved), land))
+        state = moved
     if bar is not None:
         bar.close()
     return log

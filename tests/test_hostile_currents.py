@@ -91,7 +91,7 @@ def blocks(value, rows):
     (dict(), ["env.current.v=u"], "env.current.v='u' is not allowed: another variable than u's"),
     (dict(time_units="hours"), [], "the time axis 'time' is not dates"),
     (dict(time_units="seconds"), [], "units 'seconds'"),
-    (dict(time_units="hours since noon-ish"), [], "cannot read"),
+    (dict(time_units="hours since noon-ish"), [], "cannot decode its times (unable to decode time units"),
     (dict(depth=3), ["env.current.depth_index=-1"], "depth_index=-1 is not allowed: a level of the 'depth' axis"),
     (dict(depth=3), ["env.current.depth_index=99"], "depth_index=99 is not allowed: a level of the 'depth' axis"),
     (dict(), ["env.current.depth_index=1"], "has no depth axis"),

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stmcts.report.figures import draw_land
 from stmcts.report.style import label, pyplot
 
 
@@ -57,6 +58,22 @@ def estimate_at_steps(folder: Path, cfg: dict, points: np.ndarray):
         yield t, gp.predict_mean(points)
 
 
+def _land(folder: Path) -> np.ndarray | None:
+    """The run's land cells (ny, nx) on its grid, from its snapshots; None without land."""
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(folder / "snapshots.parquet")
+    except (OSError, ValueError):
+        return None
+    if "land" not in table.column_names or table.num_rows == 0:
+        return None
+    step = table.column("step").to_numpy()
+    land = table.column("land").to_numpy()[step == step[0]]
+    n = int(round(np.sqrt(land.size)))
+    return land.reshape(n, n) if n * n == land.size else None
+
+
 def animate(folder: Path, path: Path, spacing: float = 2.0, fps: int = 6) -> Path:
     """A GIF of one mission: truth and estimate, the robot's path, the hotspot's true path and
     the peak of the field the planner's hotspot reward used (its forecast, for MPTS)."""
@@ -85,8 +102,11 @@ def animate(folder: Path, path: Path, spacing: float = 2.0, fps: int = 6) -> Pat
     truth0 = truth_at(metrics.loc[0])
     vmax = float(truth0.max())
     ims, paths, robots, hs, peaks = [], [], [], [], []
+    land = _land(folder)
     for ax, title in zip(axes, ("truth", "estimate")):
         ims.append(ax.imshow(truth0, origin="lower", extent=(lo, hi, lo, hi), cmap="viridis", vmin=0, vmax=vmax))
+        if land is not None:
+            draw_land(ax, land, (lo, hi, lo, hi))
         hs.append(ax.plot([], [], color="white", lw=0.7, ls=":")[0])
         paths.append(ax.plot([], [], color="#4fc3f7", lw=0.8)[0])
         robots.append(ax.plot([], [], marker="o", color="#ff5252", ms=4)[0])

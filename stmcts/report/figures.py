@@ -70,6 +70,13 @@ def series_figure(runs: list[Run], column: str, ylabel: str, path: Path) -> Path
     return path
 
 
+def draw_land(ax, land: np.ndarray, extent: tuple) -> None:
+    """Land (ny, nx) bool in grey over an image of the field."""
+    if land.any():
+        ax.imshow(np.ma.masked_where(~land, land.astype(float)), origin="lower", extent=extent, cmap="Greys", vmin=0,
+                  vmax=2.5, interpolation="nearest")
+
+
 def snapshot_figure(runs: list[Run], path: Path, seed: int | None = None) -> Path | None:
     """Like the paper's Fig. 3: per planner a row of (truth, estimate) pairs at the snapshot steps,
     with the robot's pose and trajectory so far and the hotspot's true path. Drawn for the first
@@ -116,6 +123,8 @@ def snapshot_figure(runs: list[Run], path: Path, seed: int | None = None) -> Pat
                 ax = axes[i][2 * j + c]
                 if len(s) == n * n:
                     ax.imshow(s[col].to_numpy().reshape(n, n), origin="lower", extent=ext, cmap="viridis", vmin=0, vmax=vmax)
+                    if "land" in s.columns:
+                        draw_land(ax, s["land"].to_numpy().reshape(n, n), ext)
                 ax.plot(hs["hotspot_x"], hs["hotspot_y"], color="white", lw=0.6, ls=":")
                 ax.plot(past["x"], past["y"], color="#4fc3f7", lw=0.7)
                 if not row.empty:

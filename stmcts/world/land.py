@@ -59,3 +59,44 @@ class Land:
         from scipy.ndimage import distance_transform_edt
 
         return distance_transform_edt(~self.cells) * self.grid.spacing
+
+
+def scatter(centres: np.ndarray, radius: float, bounds: tuple[float, float], land: Land | None,
+            rng: np.random.Generator) -> np.ndarray:
+    """(K, 2) starts drawn uniformly, each in the disc of `radius` [m] about its centre (K, 2),
+    inside the field `bounds` and, with land, over water (rejection sampling). Raises ValueError
+    naming the hotspot if its disc holds no such point on the grid's cells (none to draw)."""
+    lo, hi = bounds
+    out = np.array(centres, dtype=float).reshape(-1, 2)
+    for k, c in enumerate(out):
+        if radius == 0.0:
+            if land is not None and land.hits(c):
+                raise ValueError(f"hotspot {k}'s start ({c[0]:g}, {c[1]:g}) is on land")
+            continue
+        if land is not None:
+            pts = land.grid.points()[land.water.ravel()]
+            near = np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1]) <= radius
+            if not near.any():
+                raise ValueError(f"the disc of {radius:g} m about hotspot {k}'s start ({c[0]:g}, {c[1]:g}) holds no water")
+        for _ in range(100_000):
+            p = c + rng.uniform(-radius, radius, 2)
+            if (np.hypot(*(p - c)) <= radius and lo <= p[0] <= hi and lo <= p[1] <= hi
+                    and (land is None or not land.hits(p))):
+                out[k] = p
+                break
+        else:
+            raise ValueError(f"no start over water drawn in the disc of {radius:g} m about hotspot {k}'s start")
+    return out
+
+
+def held_ashore(before: np.ndarray, after: np.ndarray, land: Land) -> np.ndarray:
+    """(K, 2) centres moved from `before` to `after`, except that a centre the move would put on
+    land stays where it was: the spill stops at the coast."""
+    stuck = land.hits(after)
+    return np.where(stuck[:, None], before, after)
+
+
+def land_of(current, grid: Grid) -> Land | None:
+    """The land of a current that has some (its ``land(grid)``, e.g. a file current's), else None."""
+    land = getattr(current, "land", None)
+    return land(grid) if callable(land) else None

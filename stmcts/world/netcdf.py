@@ -11,9 +11,15 @@ grid with a time axis. The mission's field [lo, hi]² is placed on the file as f
 * **Time.** Step t is the instant `start` + t · `seconds_per_step` (`start`: an ISO time, or the
   file's first time). The time axis must hold dates (CF units "<unit> since <date>"). A velocity
   v [m/s] becomes v · seconds_per_step / scale field metres per step.
+* **Files.** `path` is one file, a glob or a list (a file a day, say), joined along time. Units
+  the file does not give as CF attributes (``units``) come from the config: `units` for u and v,
+  `time_units` for the time axis.
 * **Interpolation.** Bilinear in space on the file's grid, linear in time. Land and missing
-  values (NaN or the variable's _FillValue) count as zero velocity; one warning counts the
-  masked cells of the box over the mission.
+  values (NaN or the variable's _FillValue) count as zero velocity.
+* **Land.** A node without a velocity at some time of the mission is land. A point is over
+  water where the bilinear interpolant of the water nodes (1) and land nodes (0) is at least ½
+  (:meth:`FileCurrent.water`); :meth:`FileCurrent.land` rasterises that on the grid, for the
+  robot (land is an obstacle) and the spill (it stops at the coast).
 * **Staggered grids.** u and v may lie on different coordinates (an Arakawa C grid: u on the
   cells' east and west faces, v on their north and south faces). Each is then interpolated
   bilinearly on its own grid to the union of both grids' nodes where both are defined; bilinear
@@ -23,16 +29,17 @@ grid with a time axis. The mission's field [lo, hi]² is placed on the file as f
   every time, no speed above MAX_SPEED, and, once mapped to field metres, no speed above one
   field width a step.
 
-Needs the optional extra ``pip install 'stmcts[data]'`` (xarray with h5netcdf); without it,
-building this current is a one-line error saying so.
+NetCDF-3 files are read with xarray and scipy; NetCDF-4 (HDF5) files need the optional extra
+``pip install 'stmcts[data]'`` (h5netcdf).
 """
 
 from __future__ import annotations
 
 import logging
+import glob
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib.resources import files
 from pathlib import Path
 from typing import Any
@@ -40,6 +47,8 @@ from typing import Any
 import numpy as np
 
 from stmcts.components import ConfigError, check, finite, positive
+from stmcts.world.grid import Grid
+from stmcts.world.land import Land
 
 log = logging.getLogger("stmcts")
 EARTH_RADIUS = 6_371_000.0  # [m]
@@ -78,6 +87,25 @@ def resolve_path(path: str) -> Path:
     return p if p.is_absolute() else _original_cwd() / p
 
 
+def resolve_paths(path: str | list[str] | tuple[str, ...], key: str = "path") -> list[Path]:
+    """The files `path` names: one path, a glob (``*``, ``?``, ``[...]``; its matches in name
+    order), or a list of either, each as :func:`resolve_path` reads it."""
+    items = [path] if isinstance(path, str) else list(path)
+    check(len(items) >= 1 and all(isinstance(p, str) and p for p in items), key, path,
+          "a file path, a glob or a list of them")
+    out: list[Path] = []
+    for item in items:
+        p = resolve_path(item)
+        if any(c in item for c in "*?["):
+            matches = sorted(Path(m) for m in glob.glob(str(p)))
+            if not matches:
+                raise ConfigError(key, item, f"a glob that matches files ({p} matches none)")
+            out.extend(matches)
+        else:
+            out.append(p)
+    return out
+
+
 def _original_cwd() -> Path:
     """The folder the command was run in: Hydra's runtime.cwd inside a job, else this process's."""
     try:
@@ -91,17 +119,91 @@ def _original_cwd() -> Path:
 
 
 def _open(path: Path, key: str):
-    try:
-        import xarray as xr
-    except ImportError:
-        raise ConfigError(key, message="reading currents from files needs the data extra: pip install 'stmcts[data]'") from None
+    """The dataset of one file, its values masked and scaled, its times not yet decoded."""
+    import xarray as xr
+
     if not path.is_file():
         raise ConfigError(key, str(path), "an existing NetCDF file")
+    if _is_hdf5(path) and not _hdf5_reader():
+        raise ConfigError(key, message=f"{path} is NetCDF-4 (HDF5), which needs the data extra: pip install 'stmcts[data]'")
     try:
-        return xr.open_dataset(path, mask_and_scale=True, decode_times=True)
+        return xr.open_dataset(path, mask_and_scale=True, decode_times=False)
     except Exception as e:  # noqa: BLE001 - xarray raises many types for an unreadable file
         first = str(e).splitlines()[0] if str(e) else ""
         raise ConfigError(key, message=f"cannot read {path} as NetCDF ({type(e).__name__}: {first})") from None
+
+
+def _is_hdf5(path: Path) -> bool:
+    """Whether the file starts with HDF5's signature (NetCDF-4 files do; NetCDF-3 ones, 'CDF')."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(8) == b"\x89HDF\r\n\x1a\n"
+    except OSError:
+        return False
+
+
+def _hdf5_reader() -> bool:
+    """Whether a reader of NetCDF-4 files for xarray is installed (h5netcdf, or netCDF4)."""
+    for name in ("h5netcdf", "netCDF4"):
+        try:
+            __import__(name)
+            return True
+        except ImportError:
+            continue
+    return False
+
+
+def _time_dim(ds, path: Path) -> str | None:
+    """The dataset's time dimension, by name, standard name or axis attribute (None: none)."""
+    attr, names, standard = AXES["time"]
+    for d in ds.dims:
+        a = ds[d].attrs if d in ds.variables else {}
+        if d.lower() in names or a.get("standard_name") in standard or str(a.get("axis", "")).lower() == attr:
+            return d
+    return None
+
+
+def _open_all(paths: list[Path], key: str, time_units: str | None):
+    """One dataset of the files `paths` (one or more, e.g. a file a day), joined along time and
+    sorted by it, with times decoded; a time axis without a CF ``units`` attribute takes
+    `time_units`. Every file must hold the same grid and variables."""
+    import xarray as xr
+
+    parts = [_open(p, key) for p in paths]
+    try:
+        first = parts[0]
+        tdim = _time_dim(first, paths[0])
+        if len(parts) > 1:
+            if tdim is None:
+                raise ConfigError(key, message=f"{paths[0]}: no time axis, so the files cannot be joined in time")
+            for p, ds in zip(paths[1:], parts[1:]):
+                if set(ds.data_vars) != set(first.data_vars):
+                    raise ConfigError(key, message=f"{p}: its variables {sorted(ds.data_vars)} are not those of "
+                                                   f"{paths[0]} ({sorted(first.data_vars)})")
+                for c in first.coords:
+                    if c != tdim and (c not in ds.coords or not np.array_equal(ds[c].values, first[c].values)):
+                        raise ConfigError(key, message=f"{p}: its {c!r} axis differs from that of {paths[0]}")
+            ds = xr.concat(parts, dim=tdim, data_vars="minimal", coords="minimal", compat="override", join="override")
+        else:
+            ds = first
+        if tdim is not None and "units" not in ds[tdim].attrs and time_units is not None:
+            ds[tdim].attrs["units"] = time_units
+        try:
+            ds = xr.decode_cf(ds, mask_and_scale=False, decode_times=True)
+        except Exception as e:  # noqa: BLE001 - a time unit xarray cannot read
+            why = str(e).splitlines()[0].split(" Try opening")[0] if str(e) else type(e).__name__
+            raise ConfigError("time_units" if time_units is not None else key,
+                              message=f"{paths[0]}: cannot decode its times ({why})") from None
+        if tdim is not None and ds.sizes[tdim] > 1:
+            ds = ds.sortby(tdim)
+            t = ds[tdim].values
+            if np.any(t[1:] == t[:-1]):
+                raise ConfigError(key, message=f"{paths[0]} ...: two files hold the same time {t[np.flatnonzero(t[1:] == t[:-1])[0]]}")
+        return ds.load() if len(parts) > 1 else ds
+    finally:
+        if len(parts) > 1:
+            for p in parts:
+                p.close()
 
 
 def _find_var(ds, name: str, names: tuple, standard: tuple, key: str, path: Path):
@@ -144,8 +246,16 @@ class _Component:
     factor: float
 
 
-def _component(ds, var, key: str, depth_index: int, path: Path) -> _Component:
-    units = str(var.attrs.get("units", "")).strip()
+def _component(ds, var, key: str, depth_index: int, path: Path, config_units: str | None) -> _Component:
+    if "units" in var.attrs:
+        units = str(var.attrs["units"]).strip()
+    elif config_units is not None:
+        units = config_units.strip()
+        if units not in VELOCITY_UNITS:
+            raise ConfigError("units", config_units, f"a velocity unit: one of {sorted(VELOCITY_UNITS)}")
+    else:
+        raise ConfigError("units", None, f"the unit of {var.name!r}, which {path} does not give in a CF 'units' attribute "
+                                         f"(its attributes: {dict(var.attrs)}), e.g. 'm s-1'")
     if units not in VELOCITY_UNITS:
         raise ConfigError(key, message=f"{path}: variable {var.name!r} has units {units!r}, not a velocity "
                                        f"(allowed: m s-1, m/s, cm s-1, ...)")
@@ -259,9 +369,13 @@ def check_velocities(U: np.ndarray, V: np.ndarray, times: np.ndarray, path: Path
 class FileCurrent:
     """v(t, x) [field metres per step] from u, v [m/s] in a NetCDF file (module docstring)."""
 
-    path: str = "pkg:netcdf_example/truth.nc"  # relative: to the folder the command is run in
+    # a file, a glob ("pkg:agulhas/*.nc": the files in name order, e.g. one a day) or a list of
+    # them; relative: to the folder the command is run in
+    path: Any = "pkg:netcdf_example/truth.nc"
     u: str = "u"  # variable names; CF standard names and common product names are recognised too
     v: str = "v"
+    units: str | None = None  # u's and v's unit where the file gives no CF 'units' (e.g. "m s-1")
+    time_units: str | None = None  # the time axis's where the file gives none (e.g. "days since 1900-01-01")
     centre: tuple[float, float] = (-70.70, 41.50)  # (lon, lat) [deg], or (x, y) [m] for an x/y file; the shipped example's
     box_size: float | None = None  # [m] of water the field's width stands for; null: the field's width
     start: str | None = None  # ISO time of step 0; null: the file's first time
@@ -280,28 +394,31 @@ class FileCurrent:
         lo, hi = self.domain
         check(finite(lo) and finite(hi) and lo < hi, "domain", self.domain, "[lo, hi] with lo < hi")
         check(self.steps >= 1, "steps", self.steps, "an integer >= 1")
-        path = resolve_path(self.path)
-        try:  # the file's size and time too: a file rewritten under the same name is read again
-            st = path.stat()
-            version = (st.st_size, st.st_mtime_ns)
-        except OSError:
-            version = None
-        key = (str(path), version, self.u, self.v, tuple(self.centre), self.box_size, self.start, self.seconds_per_step,
-               tuple(self.domain), self.steps, self.depth_index)
+        paths = resolve_paths(self.path)
+        versions = []
+        for p in paths:  # each file's size and time too: a file rewritten under the same name is read again
+            try:
+                st = p.stat()
+                versions.append((str(p), st.st_size, st.st_mtime_ns))
+            except OSError:
+                versions.append((str(p), None))
+        key = (tuple(versions), self.u, self.v, self.units, self.time_units, tuple(self.centre), self.box_size, self.start,
+               self.seconds_per_step, tuple(self.domain), self.steps, self.depth_index)
         if key not in _CACHE:
-            _CACHE[key] = self._load(path)
+            _CACHE[key] = self._load(paths)
         object.__setattr__(self, "_data", _CACHE[key])
 
     # ------------------------------------------------------------------------------------------
-    def _load(self, path: Path) -> dict:
-        ds = _open(path, "path")
+    def _load(self, paths: list[Path]) -> dict:
+        ds = _open_all(paths, "path", self.time_units)
+        path = paths[0] if len(paths) == 1 else Path(f"{paths[0]} (and {len(paths) - 1} more)")
         try:
             uvar = _find_var(ds, self.u, U_NAMES, U_STANDARD, "u", path)
             vvar = _find_var(ds, self.v, V_NAMES, V_STANDARD, "v", path)
             if uvar.name == vvar.name:
                 raise ConfigError("v", self.v, f"another variable than u's ({uvar.name!r}) of {path}: u and v are the two components")
-            u = _component(ds, uvar, "u", self.depth_index, path)
-            v = _component(ds, vvar, "v", self.depth_index, path)
+            u = _component(ds, uvar, "u", self.depth_index, path, self.units)
+            v = _component(ds, vvar, "v", self.depth_index, path, self.units)
             if not np.array_equal(u.times, v.times):
                 raise ConfigError("path", message=f"{path}: u and v have different time axes")
             if u.geographic != v.geographic:
@@ -349,12 +466,12 @@ class FileCurrent:
         masked = np.isnan(U) | np.isnan(V)
         cells = masked.any(axis=0)  # land, or missing at some time of the mission
         if cells.any():
-            log.warning("%s: %d of the %d grid cells around the mission's box are land or missing; their velocity counts as 0",
-                        path.name, int(cells.sum()), cells.size)
+            log.info("%s: %d of the %d grid nodes around the mission's box are land or missing: land, of velocity 0",
+                     path.name, int(cells.sum()), cells.size)
         U = np.where(masked, 0.0, U)
         V = np.where(masked, 0.0, V)
         return dict(gx=gx[ix], gy=gy[iy], t=t_sec[k0:k1] - t0, U=U * to_field, V=V * to_field, masked=int(cells.sum()),
-                    start=times[0] + np.timedelta64(int(round(t0 * 1e9)), "ns"))
+                    water=(~cells).astype(float), start=times[0] + np.timedelta64(int(round(t0 * 1e9)), "ns"))
 
     @staticmethod
     def _seconds(times: np.ndarray, tdim: str, ds, path: Path) -> np.ndarray:
@@ -366,8 +483,9 @@ class FileCurrent:
         units = t.attrs.get("units", t.encoding.get("units"))
         calendar = t.attrs.get("calendar", t.encoding.get("calendar"))
         what = f"calendar {calendar!r}, units {units!r}" if times.dtype == object else f"units {units!r}"
-        raise ConfigError("path", message=f"{path}: the time axis {tdim!r} is not dates in the standard calendar ({what}); "
-                                          "give it CF units '<unit> since <date>', e.g. 'hours since 2026-01-01'")
+        raise ConfigError("time_units", message=f"{path}: the time axis {tdim!r} is not dates in the standard calendar ({what}, "
+                                                f"attributes {dict(t.attrs)}); give its unit, '<unit> since <date>', in "
+                                                "time_units, e.g. 'hours since 2026-01-01'")
 
     def _start_seconds(self, times: np.ndarray, path: Path) -> float:
         if self.start is None:
@@ -406,6 +524,20 @@ class FileCurrent:
         """The instant of step 0."""
         return self._data["start"]
 
+    def water(self, xy: np.ndarray) -> np.ndarray:
+        """(n,) bool: points xy (n, 2) [field m] over water, where the bilinear interpolant of the
+        file's water nodes (1: a velocity at every time of the mission; 0: land or missing at some
+        time) is at least ½, so the coast runs halfway between a water node and a land node."""
+        d = self._data
+        return _bilinear_rect(d["water"], d["gx"], d["gy"], np.asarray(xy, dtype=float).reshape(-1, 2)) >= 0.5
+
+    def land(self, grid: Grid) -> Land | None:
+        """The land on `grid` (cells whose centre is not over :meth:`water`); None without any."""
+        if not self._data["masked"]:
+            return None
+        cells = ~self.water(grid.points()).reshape(grid.shape)
+        return Land(grid, cells) if cells.any() else None
+
     def __call__(self, t: int, xy: np.ndarray) -> np.ndarray:
         d = self._data
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
@@ -433,3 +565,55 @@ def _bilinear_rect(F: np.ndarray, gx: np.ndarray, gy: np.ndarray, xy: np.ndarray
     fy = (y - gy[j]) / (gy[j + 1] - gy[j])
     return ((1 - fx) * (1 - fy) * F[j, i] + fx * (1 - fy) * F[j, i + 1] + (1 - fx) * fy * F[j + 1, i]
             + fx * fy * F[j + 1, i + 1])
+
+
+class PersistenceForecast:
+    """The persistence forecast of a file current: at each instant, the latest of its files'
+    analyses that is at least `latency` seconds old, held unchanged.
+
+    At step t (instant t · seconds_per_step from the truth's start) it is the truth's file field
+    at the latest file time ≤ that instant − `latency`, bilinear in space, not interpolated in
+    time. So the forecast of step t uses no analysis later than t's instant − `latency`: made at
+    any instant from `latency` before t on, it reads only analyses already made. The truth
+    interpolates the same analyses linearly in time, so the forecast's error is the change of the
+    real current since the analysis it holds.
+    """
+
+    def __init__(self, truth: FileCurrent, latency: float):
+        self.truth, self.latency = truth, float(latency)
+        begin = truth.start_time - np.timedelta64(int(round(self.latency * 1e9)), "ns")
+        try:  # the same steps from `begin`: step t of the mission reads the analyses up to step t of these
+            self._history = replace(truth, start=_iso(begin))
+        except ConfigError as e:
+            if e.key != "start":
+                raise
+            raise ConfigError("forecast.latency", self.latency,
+                              f"a latency the files cover: their first analysis must be at least {self.latency:g} s before "
+                              f"the mission's start, {_iso(truth.start_time)} (a later env.current.start, or a shorter "
+                              "latency)") from None
+        d = self._history._data
+        self._times = d["t"]  # [s] from `begin`: the analyses' ages at step 0 are latency − these
+        self._fields: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    @property
+    def start_time(self) -> np.datetime64:
+        return self.truth.start_time
+
+    def analysis(self, t: int) -> int:
+        """The index, among the loaded analyses, of the one held at step t."""
+        k = int(np.searchsorted(self._times, float(t) * self.truth.seconds_per_step + 1e-6, side="right")) - 1
+        return max(k, 0)
+
+    def analysis_time(self, t: int) -> np.datetime64:
+        """The instant of the analysis held at step t."""
+        d = self._history._data
+        return d["start"] + np.timedelta64(int(round(self._times[self.analysis(t)] * 1e9)), "ns")
+
+    def __call__(self, t: int, xy: np.ndarray) -> np.ndarray:
+        d = self._history._data
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        k = self.analysis(t)
+        out = np.empty((xy.shape[0], 2))
+        out[:, 0] = _bilinear_rect(d["U"][k], d["gx"], d["gy"], xy)
+        out[:, 1] = _bilinear_rect(d["V"][k], d["gx"], d["gy"], xy)
+        return out

@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import numpy as np
 
-# Stream indices spawned from SeedSequence(seed): one independent stream per component.
-STREAM_FORECAST, STREAM_SENSOR, STREAM_PLANNER = 0, 1, 2
-N_STREAMS = 3
+# Stream indices spawned from SeedSequence(seed): one independent stream per component. The
+# i-th child of a SeedSequence does not depend on how many are spawned, so a stream added at the
+# end leaves the others' draws as they were.
+STREAM_FORECAST, STREAM_SENSOR, STREAM_PLANNER, STREAM_WORLD = 0, 1, 2, 3
+N_STREAMS = 4
 
 
 def spawn_streams(seed: int) -> list[np.random.SeedSequence]:
-    """Independent seed sequences for the forecast, the sensor and the planner."""
+    """Independent seed sequences for the forecast, the sensor, the planner and the world (the
+    hotspots' scattered starts)."""
     return np.random.SeedSequence(seed).spawn(N_STREAMS)
 
 

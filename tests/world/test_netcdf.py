@@ -87,11 +87,10 @@ def test_double_gyre_file_against_the_formula_and_time_is_linear(tmp_path):
     np.testing.assert_allclose(f(5, PTS), mid, rtol=1e-12)  # linear in time between file times
 
 
-def test_land_and_fill_values_are_zero_with_one_warning(tmp_path, caplog):
-    path = write(tmp_path / "m.nc", lambda t, x, y: (0.2 + 0 * x, 0 * y), nan_at=(20, 20))  # the centre cell
-    with caplog.at_level("WARNING", logger="stmcts"):
-        f = current(path)
-    assert f.masked_cells == 1 and "1 of the" in caplog.text and "counts as 0" in caplog.text
+def test_land_and_fill_values_are_zero_and_land(tmp_path):
+    path = write(tmp_path / "m.nc", lambda t, x, y: (0.2 + 0 * x, 0 * y), nan_at=(20, 20))  # the centre node
+    f = current(path)
+    assert f.masked_cells == 1
     assert f(0, np.zeros((1, 2)))[0, 0] == pytest.approx(0.0)
     assert f(0, np.array([[70.0, 70.0]]))[0, 0] == pytest.approx(0.2 * 60)
 
@@ -135,9 +134,10 @@ def test_bad_files_and_keys_name_the_key(tmp_path, make, kw, needle):
     assert needle in str(e.value)
 
 
-def test_without_the_data_extra_the_error_says_how_to_install_it(tmp_path, monkeypatch):
-    path = write(tmp_path / "u.nc", lambda t, x, y: (0 * x, 0 * y))
-    monkeypatch.setitem(sys.modules, "xarray", None)
+def test_a_netcdf4_file_without_the_data_extra_says_how_to_install_it(tmp_path, monkeypatch):
+    path = write(tmp_path / "u.nc", lambda t, x, y: (0 * x, 0 * y))  # NetCDF-4 (HDF5)
+    monkeypatch.setitem(sys.modules, "h5netcdf", None)
+    monkeypatch.setitem(sys.modules, "netCDF4", None)
     with pytest.raises(ConfigError, match=r"pip install 'stmcts\[data\]'"):
         current(path)
 
