@@ -16,8 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from stmcts.config import (Config, GPConfig, build_current, build_field, build_forecast_base, build_model, build_planner,
-                           start_centres)
+from stmcts.config import Config, GPConfig, build_current, build_field, build_forecast_base, build_model, build_planner, start_centres
 from stmcts.correction import corrected
 from stmcts.gp import Bounds, GaussianProcess
 from stmcts.models.protocol import ModelContext, checked_data_time

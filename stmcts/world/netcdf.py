@@ -35,8 +35,8 @@ NetCDF-3 files are read with xarray and scipy; NetCDF-4 (HDF5) files need the op
 
 from __future__ import annotations
 
-import logging
 import glob
+import logging
 import math
 import re
 from dataclasses import dataclass, replace

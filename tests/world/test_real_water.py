@@ -42,7 +42,7 @@ def daily(folder: Path, U, V, days: int = 4, cf: bool = False, first: int = 0) -
             for name, vals in (("x", AXIS), ("y", AXIS)):
                 a = f.createVariable(name, "f8", (name,))
                 a[:] = vals
-                setattr(a, "units", "m")
+                a.units = "m"
             for name, fn in (("east", U), ("north", V)):
                 v = f.createVariable(name, "f8", ("time", "y", "x"))
                 v[:] = np.asarray(fn(d), dtype=float).reshape(1, N, N)
@@ -236,9 +236,12 @@ def test_agulhas_runs_offline_with_land_a_real_forecast_and_spills_over_water(tm
     assert other.metrics[0]["hotspot_x"] != m[0]["hotspot_x"]  # a start per seed
 
 
+ASHORE = "env.field.hotspots=[{mean:[-60.0,60.0],variance:50.0}]"
+
+
 @pytest.mark.parametrize("more, needle", [
-    (["env.start_scatter=5", "env.field.hotspots=[{mean:[-60.0,60.0],variance:50.0}]"], "env.start_scatter: the disc of 5 m about hotspot 0's start (-60, 60) holds no water"),
-    (["env.start_scatter=0", "env.field.hotspots=[{mean:[-60.0,60.0],variance:50.0}]"], "env.field: hotspot 0's start (-60, 60) is on land"),
+    (["env.start_scatter=5", ASHORE], "env.start_scatter: the disc of 5 m about hotspot 0's start (-60, 60) holds no water"),
+    (["env.start_scatter=0", ASHORE], "env.field: hotspot 0's start (-60, 60) is on land"),
     (["env.current.units=knots"], "env.current.units='knots' is not allowed: a velocity unit"),
     (["env.current.path=pkg:agulhas/*.grib"], "env.current.path='pkg:agulhas/*.grib' is not allowed: a glob that matches files"),
 ])
