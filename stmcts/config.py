@@ -83,6 +83,11 @@ class ForecastConfig:
     # from the robot's own samples (stmcts/correction.py), for the model and the look-ahead
     correction: Correction = Correction.none
     correction_memory: int = 8  # [steps] of samples the bias is estimated from
+    # the AR(1) law of the error the correction estimates, std [m per step] and ρ; null: the
+    # synthetic error's (noise_std, error_persistence). A file or persistence forecast, whose
+    # error is real, needs them (scripts/real_forecast_error.py measures them)
+    correction_std: float | None = None
+    correction_persistence: float | None = None
     # [s] persistence only: the forecast of an instant holds the latest analysis this much older;
     # at least the look-ahead, so every forecast a decision reads was made before it (1 day: a
     # daily analysis delivered the next day)
@@ -98,6 +103,10 @@ class ForecastConfig:
         if self.kind is ForecastKind.file:
             check(self.file is not None, "forecast.file", None, "a current node (_target_ and its keys) with forecast.kind=file")
         check(finite(self.latency) and 0 <= self.latency <= 1e8, "forecast.latency", self.latency, "a number of seconds in [0, 1e8]")
+        if self.correction_std is not None:
+            speed("forecast.correction_std", self.correction_std, zero=True)
+        q = self.correction_persistence
+        check(q is None or (finite(q) and 0 <= q < 1), "forecast.correction_persistence", q, "null or a number in [0, 1)")
 
 
 @dataclass

@@ -133,16 +133,19 @@ class BiasCorrectedForecast:
     sensor_noise_std: the sensor's noise std [units of the values]: the likelihood's noise is
     at least what it leaves in the scaled values, so that a robot far from the hotspot, whose
     samples are noise, does not align noise.
+    prior_std, prior_persistence: the AR(1) law (σ [m per step], ρ) of the error to estimate;
+    None: the base forecast's own (its synthetic error's). A forecast whose error is not
+    synthetic (a file, a persistence forecast) has none to give, and needs them.
     """
 
     def __init__(self, base, memory: int, lengthscale: float, signal_var: float, noise_var: float,
-                 sensor_noise_std: float = 0.0):
+                 sensor_noise_std: float = 0.0, prior_std: float | None = None, prior_persistence: float | None = None):
         self.base = base
         self.memory = int(memory)
         self.kind, self.grid = getattr(base, "kind", "field"), getattr(base, "grid", None)
         self.lengthscale = float(getattr(base, "lengthscale", 30.0))
-        self._sigma = float(getattr(base, "noise_std", 0.0))
-        self._rho = float(getattr(base, "persistence", 0.0))
+        self._sigma = float(getattr(base, "noise_std", 0.0) if prior_std is None else prior_std)
+        self._rho = float(getattr(base, "persistence", 0.0) if prior_persistence is None else prior_persistence)
         self._gp = (float(lengthscale), float(signal_var), float(noise_var))
         self._sensor = float(sensor_noise_std)
         self._X = np.zeros((0, 2))  # the held samples, carried by the base forecast to step self._now
@@ -280,8 +283,10 @@ class BiasCorrectedForecast:
 
 
 def corrected(forecast, correction: Correction | str, memory: int, lengthscale: float, signal_var: float,
-              noise_var: float, sensor_noise_std: float = 0.0):
+              noise_var: float, sensor_noise_std: float = 0.0, prior_std: float | None = None,
+              prior_persistence: float | None = None):
     """The forecast the model and the planners are given: `forecast` itself with ``none``."""
     if Correction(correction) is Correction.none:
         return forecast
-    return BiasCorrectedForecast(forecast, memory, lengthscale, signal_var, noise_var, sensor_noise_std)
+    return BiasCorrectedForecast(forecast, memory, lengthscale, signal_var, noise_var, sensor_noise_std, prior_std,
+                                 prior_persistence)

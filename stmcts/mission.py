@@ -219,8 +219,9 @@ def run_mission(
     water = None if land is None else land.water.ravel()
     truth_field = build_field(cfg)
     given = make_forecast(cfg, build_forecast_base(cfg, current), grid, ss[STREAM_FORECAST])
-    forecast = corrected(given, cfg.forecast.correction, cfg.forecast.correction_memory, cfg.gp.lengthscale,
-                         cfg.gp.signal_var, cfg.gp.noise_var, cfg.sensor.noise_std)  # what the model and the planners use
+    f = cfg.forecast
+    forecast = corrected(given, f.correction, f.correction_memory, cfg.gp.lengthscale, cfg.gp.signal_var, cfg.gp.noise_var,
+                         cfg.sensor.noise_std, f.correction_std, f.correction_persistence)  # what the model and the planners use
     learns = forecast is not given
     sensor = Sensor(cfg.sensor.noise_std, ss[STREAM_SENSOR])
     library = make_library(cfg)
