@@ -10,11 +10,19 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from stmcts.dubins import DubinsPath, shortest_path
 from stmcts.kernels import se_kernel
+
+if TYPE_CHECKING:  # a sibling layer: a land is only read through hits(), index(), clearance and grid
+    from stmcts.world.land import Land
+
+#: Slack [m] for the rounding of a placement: a placed point lies within reach + PLACE_SLACK of
+#: the pose.
+PLACE_SLACK = 1e-9
 
 
 def endpoint_angles(count: int, divisions: int) -> np.ndarray:
@@ -123,18 +131,33 @@ class PrimitiveLibrary:
         h = (th + dth + math.pi) % (2 * math.pi) - math.pi
         return np.array([x + c * dx - s * dy, y + s * dx + c * dy, h])
 
-    def all_inside(self, pose: np.ndarray, lo: float, hi: float) -> bool:
+    def all_inside(self, pose: np.ndarray, lo: float, hi: float, land: Land | None = None) -> bool:
         """True if every primitive from pose certainly stays inside [lo, hi]² (pose at least
-        :attr:`reach` from every edge, plus a nanometre for the rounding of the placement);
-        False means: check with :meth:`valid`."""
-        r = self.reach + 1e-9
-        return lo + r <= pose[0] <= hi - r and lo + r <= pose[1] <= hi - r
+        :attr:`reach` from every edge, plus PLACE_SLACK) and off land (:meth:`land_clearance`
+        exceeded at the pose's cell); False means: check with :meth:`valid`."""
+        r = self.reach + PLACE_SLACK
+        if not (lo + r <= pose[0] <= hi - r and lo + r <= pose[1] <= hi - r):
+            return False
+        return land is None or bool(land.clearance[land.index(pose[:2])] > self.land_clearance(land))
 
-    def valid(self, pose: np.ndarray, lo: float, hi: float) -> np.ndarray:
-        """(K,) bool: primitives whose every sample point stays inside [lo, hi]²."""
-        return inside(self.place_points(pose), lo, hi)
+    def land_clearance(self, land: Land) -> float:
+        """The ``land.clearance`` [m] above which, at the cell nearest the pose, every primitive
+        from the pose stays off land. A sample point lies within reach + PLACE_SLACK of the
+        pose; clamping both to the grid's square brings them no farther apart, and each
+        nearest-cell look-up moves a point by at most half a cell's diagonal, so the point's
+        cell lies within reach + √2 spacing (plus the slack) of the pose's cell."""
+        return self.reach + PLACE_SLACK + math.sqrt(2.0) * land.grid.spacing
+
+    def valid(self, pose: np.ndarray, lo: float, hi: float, land: Land | None = None) -> np.ndarray:
+        """(K,) bool: primitives whose every sample point stays inside [lo, hi]² and (with a
+        land) off land."""
+        return inside(self.place_points(pose), lo, hi, land)
 
 
-def inside(points: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """(K,) bool: placed primitives (K, M, 2) whose every point lies in [lo, hi]²."""
-    return np.all((points >= lo) & (points <= hi), axis=(1, 2))
+def inside(points: np.ndarray, lo: float, hi: float, land: Land | None = None) -> np.ndarray:
+    """(K,) bool: placed primitives (K, M, 2) whose every point lies in [lo, hi]² and (with a
+    land) on no land cell (``land.hits``)."""
+    ok = np.all((points >= lo) & (points <= hi), axis=(1, 2))
+    if land is not None:
+        ok &= ~land.hits(points).any(axis=1)
+    return ok

@@ -52,7 +52,8 @@ class Greedy:
                                 view.data_time, view.ahead)
         start, steps = lookahead_span(self.lookahead, view.t, view.s, view.data_time)
         field, weights = self._objectives(view.gp, field, view.pose, start + steps, ctx.forecast)
-        problem = PathProblem(ctx.library, ctx.bounds, PathInformation(view.gp, ctx.library, weights=weights), field, ctx.grid)
+        info = PathInformation(view.gp, ctx.library, weights=weights)
+        problem = PathProblem(ctx.library, ctx.bounds, info, field, ctx.grid, land=ctx.land)
         root = problem.root(view.pose)
         acts = np.flatnonzero(root.valid)
         if acts.size == 0:

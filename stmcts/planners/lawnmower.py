@@ -72,7 +72,7 @@ class Lawnmower:
         while np.hypot(*(self._route[self._next % len(self._route)] - view.pose[:2])) <= reach:
             self._next += 1
         goal = self._route[self._next % len(self._route)]
-        valid = np.flatnonzero(lib.valid(view.pose, lo, hi))
+        valid = np.flatnonzero(lib.valid(view.pose, lo, hi, self.ctx.land))
         if valid.size == 0:
             return Decision(-1)
         ends = np.array([lib.end_pose(view.pose, int(k))[:2] for k in valid])

@@ -9,14 +9,15 @@ import numpy as np
 from stmcts.primitives import PrimitiveLibrary, inside
 from stmcts.rewards import ArvFactors, Conditioning, PathInformation
 from stmcts.world.grid import Bilinear, Grid
+from stmcts.world.land import Land
 
 
 @dataclass(frozen=True)
 class RobotState:
     """A search state: the pose (3,), the validity (K,) of every primitive from here, and the
     ARV conditioning of this node (its data and path). ``points`` (K, M, 2) holds the placed
-    primitives when validity needed them (near the field's edge); elsewhere each primitive is
-    placed when it is taken."""
+    primitives when validity needed them (near the field's edge or land); elsewhere each
+    primitive is placed when it is taken."""
 
     pose: np.ndarray
     valid: np.ndarray
@@ -34,6 +35,7 @@ class PathProblem:
     """The informative-path-planning problem of one decision, for :func:`search`.
 
     Objectives, in order: [hotspot] if a field is given, then ARV (the paper's [f_hotspot, f_ARV]).
+    A primitive is valid when it stays inside `bounds` and off `land` (None: no land).
     Each primitive is evaluated when the search takes it from a state, in expansion or in a
     rollout. Evaluating all K of a node's primitives at once would mostly be wasted: most nodes
     are never expanded, and the others get two or three of their children.
@@ -47,9 +49,11 @@ class PathProblem:
         field: np.ndarray | None,
         grid: Grid,
         condition_on_path: bool = True,
+        land: Land | None = None,
     ):
         self.library = library
         self.lo, self.hi = bounds
+        self.land = land
         self.info = info
         self.field = field
         self.grid = grid
@@ -57,15 +61,15 @@ class PathProblem:
         self.n_actions = library.size
         self.n_objectives = 2 if field is not None else 1
         self._hotspot = Bilinear(field, grid) if field is not None else None
-        self._all_valid = np.ones(library.size, dtype=bool)  # shared by every state inside the field
+        self._all_valid = np.ones(library.size, dtype=bool)  # shared by every state clear of edges and land
         self._all_actions = np.arange(library.size)
         self._all_valid.flags.writeable = self._all_actions.flags.writeable = False
 
     def state_at(self, pose: np.ndarray, cond: Conditioning) -> RobotState:
-        if self.library.all_inside(pose, self.lo, self.hi):
+        if self.library.all_inside(pose, self.lo, self.hi, self.land):
             return RobotState(pose, self._all_valid, cond)
         pts = self.library.place_points(pose)
-        return RobotState(pose, inside(pts, self.lo, self.hi), cond, pts)
+        return RobotState(pose, inside(pts, self.lo, self.hi, self.land), cond, pts)
 
     def root(self, pose: np.ndarray) -> RobotState:
         return self.state_at(np.asarray(pose, dtype=float), self.info.root)

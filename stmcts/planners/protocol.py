@@ -20,13 +20,14 @@ import numpy as np
 from stmcts.gp import GaussianProcess
 from stmcts.primitives import PrimitiveLibrary
 from stmcts.world.grid import Grid
+from stmcts.world.land import Land
 
 
 @dataclass(frozen=True)
 class PlannerContext:
     """Given once per mission.
 
-    library: the motion primitives (``library.valid(pose, lo, hi)``, ``place_points``,
+    library: the motion primitives (``library.valid(pose, lo, hi, land)``, ``place_points``,
         ``end_pose``).
     grid: the evaluation and prediction grid; bounds: the field [lo, hi]² [m].
     forecast: the forecast current v̂ (``forecast.on_grid(t)`` (ny, nx, 2), ``forecast(t, xy)``).
@@ -34,6 +35,8 @@ class PlannerContext:
         read it; the others see the forecast alone.
     sensor_noise_std: the sensor's noise std [units of f].
     steps, actions_per_step: the mission's length.
+    land: the land in the field (:class:`stmcts.world.land.Land`), which no primitive may
+        cross; None: open water.
     """
 
     library: PrimitiveLibrary
@@ -44,6 +47,7 @@ class PlannerContext:
     sensor_noise_std: float
     steps: int
     actions_per_step: int
+    land: Land | None = None
 
 
 @dataclass(frozen=True)

@@ -160,7 +160,8 @@ class TreePlanner:
         half_width = anchor_half_width(self.rollout_depth, self.ctx.library.reach)
         info = PathInformation(view.gp, self.ctx.library, centre=view.pose, compress_above=above, products=self._products,
                                weights=weights, half_width=half_width)
-        return PathProblem(self.ctx.library, self.ctx.bounds, info, field, self.ctx.grid, self.arv_condition_on_path)
+        return PathProblem(self.ctx.library, self.ctx.bounds, info, field, self.ctx.grid, self.arv_condition_on_path,
+                           self.ctx.land)
 
     def _search(self, problem: PathProblem, pose: np.ndarray, rng: np.random.Generator):
         params = self.search_params()

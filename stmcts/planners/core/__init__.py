@@ -101,6 +101,12 @@ def _packs(problem, params) -> tuple[Settings, Library, Data, Hotspot]:
             raise ValueError("the interest weights need the hotspot field's grid")
         wtable = w.table
     box = np.array(info.box if info.box is not None else (0.0, 0.0, 0.0), dtype=float)
+    land = problem.land
+    if land is not None:
+        cells, clear = land.cells.astype(np.uint8), (land.clearance > lib.land_clearance(land)).astype(np.uint8)
+        land_lo, land_spacing = float(land.grid.lo), float(land.grid.spacing)
+    else:
+        cells, clear, land_lo, land_spacing = np.zeros((1, 1), np.uint8), np.ones((1, 1), np.uint8), 0.0, 1.0
     settings = Settings(
         iterations=int(params.iterations), rollout_depth=int(params.rollout_depth),
         selection=SELECTION_CODE[params.selection], final=FINAL_CODE[params.final],
@@ -111,7 +117,7 @@ def _packs(problem, params) -> tuple[Settings, Library, Data, Hotspot]:
     library = Library(
         local=np.ascontiguousarray(lib.points), counts=np.asarray(lib.counts, dtype=np.int64),
         ends=np.ascontiguousarray(lib.ends), lo=float(problem.lo), hi=float(problem.hi), reach=float(lib.reach),
-        has_box=bool(box[2] > 0.0), box=box,
+        has_box=bool(box[2] > 0.0), box=box, land=cells, clear=clear, land_lo=land_lo, land_spacing=land_spacing,
     )
     data = Data(
         LD=np.ascontiguousarray(root.LD), Pd=np.ascontiguousarray(root.P), axes=info.axes,

@@ -1,7 +1,8 @@
 """Primitives placed at a pose, their validity, and the tabulated fields the rewards read.
 
-The compiled twins of :meth:`stmcts.primitives.PrimitiveLibrary.place_points`, ``end_pose`` and
-``valid``, and of :class:`stmcts.world.grid.Bilinear`'s look-up and mean.
+The compiled twins of :meth:`stmcts.primitives.PrimitiveLibrary.place_points`, ``end_pose``,
+``valid`` and ``all_inside``, of :meth:`stmcts.world.land.Land.hits`, and of
+:class:`stmcts.world.grid.Bilinear`'s look-up and mean.
 """
 
 from __future__ import annotations
@@ -46,20 +47,40 @@ def nonzero(valid, out):
     return n
 
 
+@inline
+def cell(v, lo, spacing, n):
+    """The index in [0, n) of the grid line nearest to the coordinate v, ties to even, as
+    np.rint and the clamp of :meth:`stmcts.world.land.Land.index` have it."""
+    u = (v - lo) / spacing
+    u = 0.0 if u < 0.0 else (n - 1.0 if u > n - 1.0 else u)
+    i = np.int64(u)
+    d = u - i
+    if d > 0.5 or (d == 0.5 and i % 2 == 1):
+        i += 1
+    return i
+
+
 @jit
-def valid_primitives(local, counts, pose, lo, hi, reach, out, scratch):
-    """Validity (K,) of every primitive at pose; True for all when pose is reach from the edges."""
+def valid_primitives(local, counts, pose, lo, hi, reach, land, clear, land_lo, land_spacing, out, scratch):
+    """Validity (K,) of every primitive at pose: each point inside [lo, hi]² and on no land cell
+    (land (n, n), its first line at land_lo, land_spacing apart; Land.hits). True for all,
+    unplaced, when pose is reach from the edges and its cell is `clear` (n, n)
+    (PrimitiveLibrary.all_inside); returns whether it was."""
     K = counts.shape[0]
-    r = reach + 1e-9
+    n = land.shape[0]
+    r = reach + 1e-9  # PrimitiveLibrary's PLACE_SLACK
     if lo + r <= pose[0] <= hi - r and lo + r <= pose[1] <= hi - r:
-        for k in range(K):
-            out[k] = True
-        return True
+        if clear[cell(pose[1], land_lo, land_spacing, n), cell(pose[0], land_lo, land_spacing, n)]:
+            for k in range(K):
+                out[k] = True
+            return True
     for k in range(K):
         place(local[k], counts[k], pose, scratch)
         ok = True
         for j in range(counts[k]):
-            if not (lo <= scratch[j, 0] <= hi and lo <= scratch[j, 1] <= hi):
+            x, y = scratch[j, 0], scratch[j, 1]
+            if not (lo <= x <= hi and lo <= y <= hi) or land[cell(y, land_lo, land_spacing, n),
+                                                             cell(x, land_lo, land_spacing, n)]:
                 ok = False
                 break
         out[k] = ok

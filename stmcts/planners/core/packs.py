@@ -28,7 +28,9 @@ class Settings(NamedTuple):
 
 
 class Library(NamedTuple):
-    """The primitives (:class:`stmcts.primitives.PrimitiveLibrary`) and the field's bounds."""
+    """The primitives (:class:`stmcts.primitives.PrimitiveLibrary`), the field's bounds and its
+    land (:class:`stmcts.world.land.Land`; without land, 1 × 1 rasters: nothing is land, every
+    pose inside the bounds by reach is clear)."""
 
     local: np.ndarray  # (K, M, 2) sample points in the robot frame [m], padded past counts
     counts: np.ndarray  # (K,) samples per primitive
@@ -38,6 +40,10 @@ class Library(NamedTuple):
     reach: float  # the farthest any sample lies from the start [m]
     has_box: bool  # whether the data are compressed onto anchors, accurate in `box` only
     box: np.ndarray  # (3,) the anchors' square: centre x, y and half width [m]
+    land: np.ndarray  # (n, n) uint8: 1 on a land cell, indexed [iy, ix]
+    clear: np.ndarray  # (n, n) uint8: 1 where Land.clearance exceeds PrimitiveLibrary.land_clearance
+    land_lo: float  # the land grid's first line on both axes [m]
+    land_spacing: float  # [m]
 
 
 class Data(NamedTuple):

@@ -65,7 +65,8 @@ def _untried(rng, lib, valid, acts, place_scratch, untried, nuntried, has_valid,
     """The node's valid primitives at pose, shuffled as rng.permutation shuffles them, as its
     untried ones (none for a leaf) (_Tree.add)."""
     local, counts, lo, hi, reach = lib.local, lib.counts, lib.lo, lib.hi, lib.reach
-    valid_primitives(local, counts, pose, lo, hi, reach, valid, place_scratch)
+    land, clear, land_lo, land_spacing = lib.land, lib.clear, lib.land_lo, lib.land_spacing
+    valid_primitives(local, counts, pose, lo, hi, reach, land, clear, land_lo, land_spacing, valid, place_scratch)
     na = nonzero(valid, acts)
     has_valid[node] = na > 0 and not leaf
     if not leaf:
@@ -206,6 +207,7 @@ def _rollout(rng, s, node, rd, lib, data, hot, tree, Hbuf, work, counters):
     (PathInformation.arv_after). Returns the work done."""
     D, cur = s.D, s.iterations + 1  # the rollout's states: the rows past the nodes
     local, counts, ends, lo, hi, reach = lib.local, lib.counts, lib.ends, lib.lo, lib.hi, lib.reach
+    land, clear, land_lo, land_spacing = lib.land, lib.clear, lib.land_lo, lib.land_spacing
     noise, out_scale, condition_on_path, pairs = data.noise, data.out_scale, data.condition_on_path, data.pairs
     q = data.LD.shape[0]
     table, tlo, tspacing, tn = hot.table, hot.lo, hot.spacing, hot.n
@@ -223,7 +225,8 @@ def _rollout(rng, s, node, rd, lib, data, hot, tree, Hbuf, work, counters):
     b = -1
     mb = np.int64(0)
     for j in range(rd):
-        valid_primitives(local, counts, poses[cur], lo, hi, reach, valid, place_scratch)
+        valid_primitives(local, counts, poses[cur], lo, hi, reach, land, clear, land_lo, land_spacing, valid,
+                         place_scratch)
         na = nonzero(valid, acts)
         if na == 0:
             break
