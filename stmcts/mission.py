@@ -24,6 +24,7 @@ from stmcts.primitives import PrimitiveLibrary
 from stmcts.world.fields import in_range, nearest
 from stmcts.world.forecast import ForecastCurrent
 from stmcts.world.grid import Grid, rmse
+from stmcts.world.land import Land
 from stmcts.world.sensor import Sensor
 from stmcts.world.streams import STREAM_FORECAST, STREAM_PLANNER, STREAM_SENSOR, spawn_streams
 
@@ -158,32 +159,54 @@ def velocity_error(forecast, current, t: int, at: np.ndarray) -> float:
     return float(np.linalg.norm(np.asarray(forecast(t, x), dtype=float).reshape(2) - np.asarray(current(t, x), dtype=float).reshape(2)))
 
 
-def _recover(library: PrimitiveLibrary, pose: np.ndarray, lo: float, hi: float, divisions: int) -> np.ndarray:
-    """Turn in place by 2π/divisions until some primitive is valid."""
+def world_land(current, grid: Grid) -> Land | None:
+    """The land of the world whose true current is `current`: what its ``land(grid)`` returns,
+    if it has that method; None (open water) if not, or if it has no land cell."""
+    method = getattr(current, "land", None)
+    if not callable(method):
+        return None
+    land = method(grid)
+    if land is not None and not isinstance(land, Land):
+        cls = type(current)
+        raise MissionError(f"{cls.__module__}.{cls.__qualname__}.land() returned a {type(land).__name__}, "
+                           "not a stmcts.world.land.Land or None")
+    return land if land is not None and land.any else None
+
+
+def _recover(library: PrimitiveLibrary, pose: np.ndarray, lo: float, hi: float, divisions: int,
+             land: Land | None = None) -> np.ndarray:
+    """Turn in place by 2π/divisions until some primitive is valid (inside the field, off land)."""
     for k in range(1, divisions + 1):
         turned = pose.copy()
         turned[2] = (pose[2] + 2.0 * np.pi * k / divisions + np.pi) % (2.0 * np.pi) - np.pi
-        if library.valid(turned, lo, hi).any():
+        if library.valid(turned, lo, hi, land).any():
             return turned
+    if land is not None:
+        raise MissionError(f"no primitive is valid at ({pose[0]:g}, {pose[1]:g}) in any heading: each one leaves "
+                           "env.bounds or crosses land")
     raise MissionError(
         f"no primitive is valid at ({pose[0]:g}, {pose[1]:g}) in any heading: env.bounds is too small for "
         "primitives.radius"
     )
 
 
-def relocate(pose: np.ndarray, centre: np.ndarray, distance: float, lo: float, hi: float, margin: float) -> np.ndarray:
+def relocate(pose: np.ndarray, centre: np.ndarray, distance: float, lo: float, hi: float, margin: float,
+             land: Land | None = None) -> np.ndarray:
     """The kidnapped robot's new pose: `distance` from the hotspot's `centre`, on the bearing from
     the centre closest to the robot's own (turned by the fewest degrees, alternately either way)
-    for which the point is at least `margin` inside the field; the heading kept."""
+    for which the point is at least `margin` inside the field and (with land) its cell's
+    clearance (``land.clearance`` [m]) above `margin`; the heading kept."""
     bearing = math.atan2(pose[1] - centre[1], pose[0] - centre[0])
     for turn in range(181):
         for sign in (1, -1) if turn else (1,):
             a = bearing + sign * math.radians(turn)
             x, y = centre[0] + distance * math.cos(a), centre[1] + distance * math.sin(a)
             if lo + margin <= x <= hi - margin and lo + margin <= y <= hi - margin:
-                return np.array([x, y, pose[2]])
+                if land is None or land.clearance[land.index(np.array([x, y]))] > margin:
+                    return np.array([x, y, pose[2]])
+    where = "inside the field" if land is None else "inside the field and clear of land"
     raise MissionError(f"robot.relocate_distance={distance:g}: no point that far from the hotspot at "
-                       f"({centre[0]:g}, {centre[1]:g}) lies inside the field")
+                       f"({centre[0]:g}, {centre[1]:g}) lies {where}")
 
 
 def run_mission(
@@ -212,8 +235,11 @@ def run_mission(
     sensor = Sensor(cfg.sensor.noise_std, ss[STREAM_SENSOR])
     library = make_library(cfg)
     planner = build_planner(cfg)
+    land = world_land(current, grid)
+    if land is not None and land.hits(np.asarray(cfg.robot.start, dtype=float)):
+        raise MissionError(f"robot.start={list(cfg.robot.start)} is on land: start the robot on water")
     planner.reset(PlannerContext(library, grid, (lo, hi), forecast, current, cfg.sensor.noise_std, cfg.mission.steps,
-                                 cfg.mission.actions_per_step))
+                                 cfg.mission.actions_per_step, land))
     # the velocity the planner carries the hotspot with (MPTS: the forecast; the oracle: the truth);
     # for a planner that reads none, the forecast it is given
     used = planner.point_velocity() if callable(getattr(planner, "point_velocity", None)) else None
@@ -240,7 +266,7 @@ def run_mission(
         if relocated:
             centres = truth_field.centres(state)
             pose = relocate(pose, centres[nearest(centres, pose)[0]], cfg.robot.relocate_distance, lo, hi,
-                            cfg.primitives.radius)
+                            cfg.primitives.radius, land)
         plan_seconds = 0.0
         iterations = 0
         for s in range(cfg.mission.actions_per_step):
@@ -257,12 +283,13 @@ def run_mission(
             iterations += decision.iterations
             k = decision.action
             if k < 0:
-                pose = _recover(library, pose, lo, hi, cfg.primitives.divisions)
+                pose = _recover(library, pose, lo, hi, cfg.primitives.divisions, land)
                 X = np.zeros((0, 2))
             else:
-                if not library.valid(pose, lo, hi)[k]:
+                valid = library.valid(pose, lo, hi, land)
+                if not valid[k]:
                     raise MissionError(f"the planner chose primitive {k}, which is not a valid primitive here "
-                                       f"(valid: {np.flatnonzero(library.valid(pose, lo, hi)).tolist()})")
+                                       f"(valid: {np.flatnonzero(valid).tolist()})")
                 X = library.place_points(pose, k)
                 pose = library.end_pose(pose, k)
             y = sensor.observe(truth_field.density(state, X), t, s)
