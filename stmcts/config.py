@@ -387,7 +387,11 @@ def validate(cfg: Config) -> None:
     from stmcts.world.grid import Grid
     from stmcts.world.land import land_of
 
-    start_centres(cfg, truth_field, land_of(truth, Grid(*cfg.env.bounds, cfg.env.grid_spacing)), np.random.default_rng(0))
+    land = land_of(truth, Grid(*cfg.env.bounds, cfg.env.grid_spacing))
+    start_centres(cfg, truth_field, land, np.random.default_rng(0))
+    if land is not None:
+        check(not land.hits(np.asarray(cfg.robot.start, dtype=float)), "robot.start", list(cfg.robot.start),
+              "a start over water (this one is on land)")
     planner = build_planner(cfg)
     if cfg.forecast.kind is ForecastKind.persistence:
         check_causal(cfg, planner)

@@ -97,6 +97,15 @@ def held_ashore(before: np.ndarray, after: np.ndarray, land: Land) -> np.ndarray
 
 
 def land_of(current, grid: Grid) -> Land | None:
-    """The land of a current that has some (its ``land(grid)``, e.g. a file current's), else None."""
-    land = getattr(current, "land", None)
-    return land(grid) if callable(land) else None
+    """The land of the world whose true current is `current`: what its ``land(grid)`` returns
+    (a file current's: its missing nodes), if it has that method; None (open water) if not, or
+    if it has no land cell. A TypeError if the method returns anything but a Land or None."""
+    method = getattr(current, "land", None)
+    if not callable(method):
+        return None
+    land = method(grid)
+    if land is not None and not isinstance(land, Land):
+        cls = type(current)
+        raise TypeError(f"{cls.__module__}.{cls.__qualname__}.land() returned a {type(land).__name__}, "
+                        "not a stmcts.world.land.Land or None")
+    return land if land is not None and land.any else None
