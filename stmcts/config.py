@@ -291,7 +291,8 @@ def build_forecast_base(cfg: Config, truth):
     if cfg.forecast.kind is ForecastKind.truth:
         return truth
     if cfg.forecast.kind is ForecastKind.persistence:
-        from stmcts.world.netcdf import FileCurrent, PersistenceForecast
+        from stmcts.world.netcdf import FileCurrent
+        from stmcts.world.persistence import PersistenceForecast
 
         check(isinstance(truth, FileCurrent), "forecast.kind", "persistence",
               "truth, or file; persistence holds the truth's own analyses, so it needs a truth read from files (env/current=file)")

@@ -75,7 +75,8 @@ def test_run_writes_the_run_folder(cli, tmp_path):
         ("model=nope", "model=nope is not an option; allowed: spacetime, transport, window"),
         ("planner._target_=nope.Planner", "planner._target_: cannot import module 'nope'"),
         ("env/current=nope", "env/current=nope is not an option; allowed: double_gyre, file, rotating, vortex"),
-        ("scenario=nope", "scenario=nope is not an option; allowed: agulhas, diffusing, double_gyre, netcdf_example, paper, two_hotspots, vortex"),
+        ("scenario=nope", "scenario=nope is not an option; allowed: agulhas, diffusing, double_gyre, "
+         "netcdf_example, paper, two_hotspots, vortex"),
         ("env.current.speed=-1", "env.current.speed=-1.0 is not allowed"),
         ("env.field.diffusion=-1", "env.field.diffusion=-1.0 is not allowed"),
         ("hydra/launcher=nope", "hydra/launcher=nope is not an option; allowed: basic, joblib"),

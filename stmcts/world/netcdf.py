@@ -39,7 +39,7 @@ import glob
 import logging
 import math
 import re
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
 from typing import Any
@@ -328,7 +328,8 @@ def _sample(c: _Component, times: slice, xs: np.ndarray, ys: np.ndarray) -> np.n
     return F
 
 
-def _iso(t) -> str:
+def iso(t) -> str:
+    """An instant as an ISO string, to the second."""
     return str(np.datetime_as_string(np.datetime64(t, "s")))
 
 
@@ -351,7 +352,7 @@ def check_velocities(U: np.ndarray, V: np.ndarray, times: np.ndarray, path: Path
     cells = U[0].size
     if counts[k] < MIN_DATA_FRACTION * cells:
         raise ConfigError("path", message=f"{path}: only {counts[k]} of the {cells} grid cells around the mission's box hold a "
-                                          f"velocity at {_iso(times[k])} (the others NaN or _FillValue); at least "
+                                          f"velocity at {iso(times[k])} (the others NaN or _FillValue); at least "
                                           f"{MIN_DATA_FRACTION:.0%} must, at every time of the mission")
     speed = np.hypot(np.where(ok, U, 0.0), np.where(ok, V, 0.0))
     top = float(speed.max())
@@ -498,12 +499,12 @@ class FileCurrent:
 
     def _check_span(self, times: np.ndarray, t_sec: np.ndarray, t0: float, t_end: float, path: Path) -> None:
         """The mission's steps lie within the file's time axis: `start` in it, then the steps."""
-        span = f"{_iso(times[0])} to {_iso(times[-1])}"
+        span = f"{iso(times[0])} to {iso(times[-1])}"
         if t0 < t_sec[0] - 1e-6 or t0 > t_sec[-1] + 1e-6:
             raise ConfigError("start", self.start, f"a time within the time axis of {path} ({span})")
         if t_end > t_sec[-1] + 1e-6:
             fit = int((t_sec[-1] - t0 + 1e-6) // self.seconds_per_step)
-            begin = _iso(times[0] + np.timedelta64(int(round(t0 * 1e9)), "ns"))
+            begin = iso(times[0] + np.timedelta64(int(round(t0 * 1e9)), "ns"))
             raise ConfigError("", message=f"mission.steps={self.steps}: {self.steps} steps of {self.seconds_per_step:g} s from "
                                           f"{begin} run past the last time of {path} ({span}); at most {fit} from this start")
 
@@ -524,12 +525,25 @@ class FileCurrent:
         """The instant of step 0."""
         return self._data["start"]
 
+    @property
+    def analysis_times(self) -> np.ndarray:
+        """[s] from step 0: the file times loaded for the mission (from the latest one at or
+        before step 0 to the first at or after its end)."""
+        return self._data["t"]
+
+    def analysis(self, k: int, xy: np.ndarray) -> np.ndarray:
+        """(n, 2) [field m per step]: the k-th loaded file time's field (:attr:`analysis_times`)
+        at points xy (n, 2), bilinear in space."""
+        d = self._data
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        return np.column_stack([bilinear_rect(d["U"][k], d["gx"], d["gy"], xy), bilinear_rect(d["V"][k], d["gx"], d["gy"], xy)])
+
     def water(self, xy: np.ndarray) -> np.ndarray:
         """(n,) bool: points xy (n, 2) [field m] over water, where the bilinear interpolant of the
         file's water nodes (1: a velocity at every time of the mission; 0: land or missing at some
         time) is at least ½, so the coast runs halfway between a water node and a land node."""
         d = self._data
-        return _bilinear_rect(d["water"], d["gx"], d["gy"], np.asarray(xy, dtype=float).reshape(-1, 2)) >= 0.5
+        return bilinear_rect(d["water"], d["gx"], d["gy"], np.asarray(xy, dtype=float).reshape(-1, 2)) >= 0.5
 
     def land(self, grid: Grid) -> Land | None:
         """The land on `grid` (cells whose centre is not over :meth:`water`); None without any."""
@@ -550,12 +564,12 @@ class FileCurrent:
             a = float(np.clip((tt - ts[k]) / (ts[k + 1] - ts[k]), 0.0, 1.0))
         out = np.empty((xy.shape[0], 2))
         for c, F in enumerate((d["U"], d["V"])):
-            f0 = _bilinear_rect(F[k], d["gx"], d["gy"], xy)
-            out[:, c] = f0 if a == 0.0 or ts.size == 1 else (1 - a) * f0 + a * _bilinear_rect(F[k + 1], d["gx"], d["gy"], xy)
+            f0 = bilinear_rect(F[k], d["gx"], d["gy"], xy)
+            out[:, c] = f0 if a == 0.0 or ts.size == 1 else (1 - a) * f0 + a * bilinear_rect(F[k + 1], d["gx"], d["gy"], xy)
         return out
 
 
-def _bilinear_rect(F: np.ndarray, gx: np.ndarray, gy: np.ndarray, xy: np.ndarray) -> np.ndarray:
+def bilinear_rect(F: np.ndarray, gx: np.ndarray, gy: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """Bilinear interpolation of F (ny, nx) on the rectangular grid gx (nx,), gy (ny,), clamped."""
     x = np.clip(xy[:, 0], gx[0], gx[-1])
     y = np.clip(xy[:, 1], gy[0], gy[-1])
@@ -566,54 +580,3 @@ def _bilinear_rect(F: np.ndarray, gx: np.ndarray, gy: np.ndarray, xy: np.ndarray
     return ((1 - fx) * (1 - fy) * F[j, i] + fx * (1 - fy) * F[j, i + 1] + (1 - fx) * fy * F[j + 1, i]
             + fx * fy * F[j + 1, i + 1])
 
-
-class PersistenceForecast:
-    """The persistence forecast of a file current: at each instant, the latest of its files'
-    analyses that is at least `latency` seconds old, held unchanged.
-
-    At step t (instant t · seconds_per_step from the truth's start) it is the truth's file field
-    at the latest file time ≤ that instant − `latency`, bilinear in space, not interpolated in
-    time. So the forecast of step t uses no analysis later than t's instant − `latency`: made at
-    any instant from `latency` before t on, it reads only analyses already made. The truth
-    interpolates the same analyses linearly in time, so the forecast's error is the change of the
-    real current since the analysis it holds.
-    """
-
-    def __init__(self, truth: FileCurrent, latency: float):
-        self.truth, self.latency = truth, float(latency)
-        begin = truth.start_time - np.timedelta64(int(round(self.latency * 1e9)), "ns")
-        try:  # the same steps from `begin`: step t of the mission reads the analyses up to step t of these
-            self._history = replace(truth, start=_iso(begin))
-        except ConfigError as e:
-            if e.key != "start":
-                raise
-            raise ConfigError("forecast.latency", self.latency,
-                              f"a latency the files cover: their first analysis must be at least {self.latency:g} s before "
-                              f"the mission's start, {_iso(truth.start_time)} (a later env.current.start, or a shorter "
-                              "latency)") from None
-        d = self._history._data
-        self._times = d["t"]  # [s] from `begin`: the analyses' ages at step 0 are latency − these
-        self._fields: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
-    @property
-    def start_time(self) -> np.datetime64:
-        return self.truth.start_time
-
-    def analysis(self, t: int) -> int:
-        """The index, among the loaded analyses, of the one held at step t."""
-        k = int(np.searchsorted(self._times, float(t) * self.truth.seconds_per_step + 1e-6, side="right")) - 1
-        return max(k, 0)
-
-    def analysis_time(self, t: int) -> np.datetime64:
-        """The instant of the analysis held at step t."""
-        d = self._history._data
-        return d["start"] + np.timedelta64(int(round(self._times[self.analysis(t)] * 1e9)), "ns")
-
-    def __call__(self, t: int, xy: np.ndarray) -> np.ndarray:
-        d = self._history._data
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        k = self.analysis(t)
-        out = np.empty((xy.shape[0], 2))
-        out[:, 0] = _bilinear_rect(d["U"][k], d["gx"], d["gy"], xy)
-        out[:, 1] = _bilinear_rect(d["V"][k], d["gx"], d["gy"], xy)
-        return out

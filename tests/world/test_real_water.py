@@ -16,7 +16,8 @@ from stmcts.components import ConfigError  # noqa: E402
 from stmcts.world import netcdf  # noqa: E402
 from stmcts.world.grid import Grid  # noqa: E402
 from stmcts.world.land import Land, held_ashore, scatter  # noqa: E402
-from stmcts.world.netcdf import FileCurrent, PersistenceForecast  # noqa: E402
+from stmcts.world.netcdf import FileCurrent  # noqa: E402
+from stmcts.world.persistence import PersistenceForecast  # noqa: E402
 
 N, HALF = 11, 1000.0  # an 11 × 11 x/y grid over ±1 km, 200 m apart
 AXIS = np.linspace(-HALF, HALF, N)
