@@ -223,6 +223,7 @@ def test_the_shipped_crop_is_small_credited_and_as_the_originals_are():
 
 
 def test_agulhas_runs_offline_with_land_a_real_forecast_and_spills_over_water(tmp_path):
+    from stmcts.io import tables
     from stmcts.mission import run_mission
 
     log = run_mission(compose(["scenario=agulhas", "planner=greedy", "mission.steps=8", "seed=4"]))
@@ -233,6 +234,8 @@ def test_agulhas_runs_offline_with_land_a_real_forecast_and_spills_over_water(tm
     assert not land.hits(centres).any()
     assert np.hypot(*(centres[0] - [10.0, -10.0])) <= 20.0  # its disc
     assert all(r["forecast_error"] > 0 for r in m)  # a real forecast: not the truth
+    snaps = tables(log)["snapshots"]
+    assert len(snaps) and all(np.array_equal(g["land"].to_numpy(), log.land.ravel()) for _, g in snaps.groupby("step"))
     other = run_mission(compose(["scenario=agulhas", "planner=greedy", "mission.steps=1", "seed=5"]))
     assert other.metrics[0]["hotspot_x"] != m[0]["hotspot_x"]  # a start per seed
 
@@ -250,3 +253,22 @@ def test_agulhas_with_no_start_over_water_or_a_bad_key_is_one_line(tmp_path, mor
     r = run_cli(["run", "scenario=agulhas", "mission.steps=2", "hydra.run.dir=out", *more], tmp_path)
     assert needle in one_line(r)
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow  # a run, its figures and a GIF
+def test_the_figures_and_the_gif_draw_the_coast(tmp_path):
+    from stmcts.report.animate import _land
+
+    r = run_cli(["run", "scenario=agulhas", "planner=greedy", "mission.steps=3", "output.snapshot_steps=[1,2]",
+                 "hydra.run.dir=out"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    land = _land(tmp_path / "out")
+    assert land is not None and 0.2 < land.mean() < 0.4  # the north-west's coast: 29% of the cells
+    r = run_cli(["plot", "out", "--out", "figs", "--animate", "out"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    from PIL import Image
+
+    with Image.open(tmp_path / "figs" / "snapshots.png") as im:  # the land's grey is drawn
+        rgb = np.asarray(im.convert("RGB")).reshape(-1, 3)
+    assert np.mean(np.all(np.abs(rgb.astype(int) - 179) <= 3, axis=1)) > 0.02
+    assert (tmp_path / "figs" / "out.gif").stat().st_size > 0
