@@ -109,6 +109,20 @@ def test_the_filter_learns_a_persistent_bias(seed):
     assert np.mean([np.linalg.norm(f.errors[k] - base.e[k]) for k in f.errors]) < 0.4 * 2.0
 
 
+def test_the_law_from_the_config_replaces_the_base_forecasts():
+    """A base with no synthetic error (σ = 0, as a file or persistence forecast has) learns
+    nothing by itself; given the law of its real error it learns the bias as well as with the
+    base's own law."""
+    base = UniformForecast([1.0, 0.5], 2.0, 0.9, 40, 1)
+    silent = UniformForecast([1.0, 0.5], 2.0, 0.9, 40, 1)
+    silent.noise_std, silent.persistence = 0.0, 0.0  # what it claims; its error is still e_t
+    own, _ = track(BiasCorrectedForecast(base, 8, L, SF2, SN2), 40, 1)
+    given, raw = track(BiasCorrectedForecast(silent, 8, L, SF2, SN2, prior_std=2.0, prior_persistence=0.9), 40, 1)
+    blind, _ = track(BiasCorrectedForecast(silent, 8, L, SF2, SN2), 40, 1)
+    np.testing.assert_array_equal(given, own)
+    np.testing.assert_array_equal(blind, raw)  # a zero prior: nothing learnt
+
+
 def test_no_persistence_predicts_no_error_ahead():
     """With ρ = 0 the past steps' errors are estimated, and the steps to come are left alone."""
     base = UniformForecast([1.0, 0.5], 2.0, 0.0, 20, 3)
@@ -149,6 +163,9 @@ def test_the_correction_lowers_the_missions_forecast_error():
 @pytest.mark.parametrize("override, needle", [
     ("forecast.correction=kalman", "forecast.correction=kalman: Invalid value 'kalman', expected one of [none, bias]"),
     ("forecast.correction_memory=1", "forecast.correction_memory=1 is not allowed: an integer in [2, 1000]"),
+    ("forecast.correction_std=-1", "forecast.correction_std=-1.0 is not allowed: a speed in [0"),
+    ("forecast.correction_persistence=1", "forecast.correction_persistence=1.0 is not allowed: null or a number in [0, 1)"),
+    ("forecast.latency=-5", "forecast.latency=-5.0 is not allowed: a number of seconds in [0, 1e8]"),
 ])
 def test_bad_correction_keys_are_one_line(cli, tmp_path, override, needle):
     r = cli(["run", override])
