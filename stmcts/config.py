@@ -396,6 +396,11 @@ def validate(cfg: Config) -> None:
     planner = build_planner(cfg)
     if cfg.forecast.kind is ForecastKind.persistence:
         check_causal(cfg, planner)
+    f = cfg.forecast
+    if f.correction is not Correction.none and f.kind is not ForecastKind.truth and f.correction_std is None:
+        check(f.noise_std > 0, "forecast.correction_std", None,
+              f"the std of the error the correction estimates: a forecast.kind={f.kind.value} forecast with "
+              "forecast.noise_std=0 has no synthetic law to lend it (scripts/real_forecast_error.py measures one)")
     from stmcts.planners.tree import TreePlanner
 
     if isinstance(planner, TreePlanner):  # how deep it may look with these primitives

@@ -32,6 +32,13 @@ forecast:
   kind: persistence
   latency: 86400.0
   noise_std: 0.0  # the forecast's error is the ocean's change since its analysis; add a synthetic one on top if wanted
+  # The law of that error, for forecast.correction=bias (and what a synthetic error added on top
+  # would be): one vector for the box, RMS 0.54 m a step, ρ 0.95 a step, as
+  # scripts/real_forecast_error.py --first 2002-02-01 measures it on February and March, apart
+  # from the January missions
+  error: bias
+  correction_std: 0.54
+  correction_persistence: 0.95
 robot:
   start: [-10.0, 0.0]  # the paper's offset from the spill's mean, (-20, +10) field m (10 km west, 5 km north)
   heading: 1.5707963267948966

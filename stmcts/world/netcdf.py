@@ -16,7 +16,8 @@ grid with a time axis. The mission's field [lo, hi]² is placed on the file as f
   `time_units` for the time axis.
 * **Interpolation.** Bilinear in space on the file's grid, linear in time. Land and missing
   values (NaN or the variable's _FillValue) count as zero velocity.
-* **Land.** A node without a velocity at some time of the mission is land. A point is over
+* **Land.** A node without a velocity at every time of the mission is land (one missing at some
+  times only is water of velocity 0 then). A point is over
   water where the bilinear interpolant of the water nodes (1) and land nodes (0) is at least ½
   (:meth:`FileCurrent.water`); :meth:`FileCurrent.land` rasterises that on the grid, for the
   robot (land is an obstacle) and the spill (it stops at the coast).
@@ -163,43 +164,56 @@ def _time_dim(ds, path: Path) -> str | None:
     return None
 
 
+def _decode_times(ds, tdim: str | None, path: Path, key: str, time_units: str | None):
+    """`ds` with its times decoded; a time axis without a CF ``units`` attribute takes
+    `time_units` (a file's own units win)."""
+    import xarray as xr
+
+    if tdim is not None and "units" not in ds[tdim].attrs and time_units is not None:
+        ds[tdim].attrs["units"] = time_units
+    try:
+        return xr.decode_cf(ds, mask_and_scale=False, decode_times=True)
+    except Exception as e:  # noqa: BLE001 - a time unit xarray cannot read
+        why = str(e).splitlines()[0].split(" Try opening")[0] if str(e) else type(e).__name__
+        raise ConfigError("time_units" if time_units is not None else key,
+                          message=f"{path}: cannot decode its times ({why})") from None
+
+
 def _open_all(paths: list[Path], key: str, time_units: str | None):
-    """One dataset of the files `paths` (one or more, e.g. a file a day), joined along time and
-    sorted by it, with times decoded; a time axis without a CF ``units`` attribute takes
-    `time_units`. Every file must hold the same grid and variables."""
+    """One dataset of the files `paths` (one or more, e.g. a file a day), each with its times
+    decoded by its own units (:func:`_decode_times`), joined along time and sorted by it. Every
+    file must hold the same grid and variables, and no two the same time."""
     import xarray as xr
 
     parts = [_open(p, key) for p in paths]
     try:
         first = parts[0]
         tdim = _time_dim(first, paths[0])
-        if len(parts) > 1:
-            if tdim is None:
-                raise ConfigError(key, message=f"{paths[0]}: no time axis, so the files cannot be joined in time")
-            for p, ds in zip(paths[1:], parts[1:]):
-                if set(ds.data_vars) != set(first.data_vars):
-                    raise ConfigError(key, message=f"{p}: its variables {sorted(ds.data_vars)} are not those of "
-                                                   f"{paths[0]} ({sorted(first.data_vars)})")
-                for c in first.coords:
-                    if c != tdim and (c not in ds.coords or not np.array_equal(ds[c].values, first[c].values)):
-                        raise ConfigError(key, message=f"{p}: its {c!r} axis differs from that of {paths[0]}")
-            ds = xr.concat(parts, dim=tdim, data_vars="minimal", coords="minimal", compat="override", join="override")
-        else:
-            ds = first
-        if tdim is not None and "units" not in ds[tdim].attrs and time_units is not None:
-            ds[tdim].attrs["units"] = time_units
-        try:
-            ds = xr.decode_cf(ds, mask_and_scale=False, decode_times=True)
-        except Exception as e:  # noqa: BLE001 - a time unit xarray cannot read
-            why = str(e).splitlines()[0].split(" Try opening")[0] if str(e) else type(e).__name__
-            raise ConfigError("time_units" if time_units is not None else key,
-                              message=f"{paths[0]}: cannot decode its times ({why})") from None
-        if tdim is not None and ds.sizes[tdim] > 1:
-            ds = ds.sortby(tdim)
-            t = ds[tdim].values
-            if np.any(t[1:] == t[:-1]):
-                raise ConfigError(key, message=f"{paths[0]} ...: two files hold the same time {t[np.flatnonzero(t[1:] == t[:-1])[0]]}")
-        return ds.load() if len(parts) > 1 else ds
+        if len(parts) > 1 and tdim is None:
+            raise ConfigError(key, message=f"{paths[0]}: no time axis, so the files cannot be joined in time")
+        for p, ds in zip(paths[1:], parts[1:]):
+            if set(ds.data_vars) != set(first.data_vars):
+                raise ConfigError(key, message=f"{p}: its variables {sorted(ds.data_vars)} are not those of "
+                                               f"{paths[0]} ({sorted(first.data_vars)})")
+            for c in first.coords:
+                if c != tdim and (c not in ds.coords or not np.array_equal(ds[c].values, first[c].values)):
+                    raise ConfigError(key, message=f"{p}: its {c!r} axis differs from that of {paths[0]}")
+        decoded = [_decode_times(ds, tdim, p, key, time_units) for p, ds in zip(paths, parts)]
+        if len(parts) == 1:
+            return decoded[0]
+        dates = [np.issubdtype(d[tdim].dtype, np.datetime64) for d in decoded]
+        if not all(dates):
+            p, d = paths[dates.index(False)], decoded[dates.index(False)]
+            raise ConfigError("time_units", message=f"{p}: the time axis {tdim!r} is not dates (attributes {dict(d[tdim].attrs)}); "
+                                                    "give its unit, '<unit> since <date>', in time_units")
+        owner: dict = {}
+        for p, d in zip(paths, decoded):
+            for t in np.atleast_1d(d[tdim].values):
+                if t in owner:
+                    raise ConfigError(key, message=f"{owner[t]} and {p} hold the same time, {iso(t)}")
+                owner[t] = p
+        ds = xr.concat(decoded, dim=tdim, data_vars="minimal", coords="minimal", compat="override", join="override")
+        return ds.sortby(tdim).load()
     finally:
         if len(parts) > 1:
             for p in parts:
@@ -465,14 +479,12 @@ class FileCurrent:
         check_velocities(U, V, times[k0:k1], path, to_field, width, "box_size" if self.box_size is not None else "seconds_per_step",
                          mapping)
         masked = np.isnan(U) | np.isnan(V)
-        cells = masked.any(axis=0)  # land, or missing at some time of the mission
-        if cells.any():
-            log.info("%s: %d of the %d grid nodes around the mission's box are land or missing: land, of velocity 0",
-                     path.name, int(cells.sum()), cells.size)
+        cells = masked.any(axis=0)  # missing at some time of the mission: velocity 0 then
+        land = masked.all(axis=0)  # missing at every time: land
         U = np.where(masked, 0.0, U)
         V = np.where(masked, 0.0, V)
         return dict(gx=gx[ix], gy=gy[iy], t=t_sec[k0:k1] - t0, U=U * to_field, V=V * to_field, masked=int(cells.sum()),
-                    water=(~cells).astype(float), start=times[0] + np.timedelta64(int(round(t0 * 1e9)), "ns"))
+                    water=(~land).astype(float), land=int(land.sum()), start=times[0] + np.timedelta64(int(round(t0 * 1e9)), "ns"))
 
     @staticmethod
     def _seconds(times: np.ndarray, tdim: str, ds, path: Path) -> np.ndarray:
@@ -540,14 +552,14 @@ class FileCurrent:
 
     def water(self, xy: np.ndarray) -> np.ndarray:
         """(n,) bool: points xy (n, 2) [field m] over water, where the bilinear interpolant of the
-        file's water nodes (1: a velocity at every time of the mission; 0: land or missing at some
-        time) is at least ½, so the coast runs halfway between a water node and a land node."""
+        file's water nodes (1) and land nodes (0: no velocity at any time of the mission) is at
+        least ½, so the coast runs halfway between a water node and a land node."""
         d = self._data
         return bilinear_rect(d["water"], d["gx"], d["gy"], np.asarray(xy, dtype=float).reshape(-1, 2)) >= 0.5
 
     def land(self, grid: Grid) -> Land | None:
         """The land on `grid` (cells whose centre is not over :meth:`water`); None without any."""
-        if not self._data["masked"]:
+        if not self._data["land"]:
             return None
         cells = ~self.water(grid.points()).reshape(grid.shape)
         return Land(grid, cells) if cells.any() else None

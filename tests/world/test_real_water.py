@@ -103,7 +103,7 @@ def test_units_the_files_leave_out_come_from_the_config(tmp_path):
     ("grid", "its 'x' axis differs from that of"),
     ("names", "its variables ['east', 'up'] are not those of"),
     ("none", "a glob that matches files"),
-    ("twice", "two files hold the same time"),
+    ("twice", "20020102-current.nc hold the same time, 2002-01-02T00:00:00"),
 ])
 def test_files_that_do_not_fit_together_are_named(tmp_path, spoil, needle):
     paths = daily(tmp_path / "d", uniform(0.2), uniform(0.0), days=3)
@@ -124,6 +124,25 @@ def test_files_that_do_not_fit_together_are_named(tmp_path, spoil, needle):
     with pytest.raises(ConfigError, match="path") as e:
         current(glob)
     assert needle in str(e.value)
+
+
+def test_each_file_is_read_by_its_own_time_units(tmp_path):
+    """Day d's file says its time as 0 days since 2002-01-(d+1) or as 24 d hours since
+    2002-01-01: either way the days are a day apart."""
+    paths = daily(tmp_path / "d", uniform(lambda d: 0.01 * (d + 1)), uniform(0.0), days=3, cf=True)
+    for k, p in enumerate(paths):
+        with netcdf_file(p, "a") as f:
+            t = f.variables["time"]
+            if k == 1:
+                t[:] = [0.0]
+                t.units = "days since 2002-01-02"
+            if k == 2:
+                t[:] = [48.0]
+                t.units = "hours since 2002-01-01"
+    netcdf._CACHE.clear()
+    f = current(str(tmp_path / "d" / "*.nc"), time_units=None, steps=48)
+    for t in (0, 24, 36, 48):
+        np.testing.assert_allclose(f(t, PTS)[:, 0], 0.01 * (1 + t / 24.0) * 360.0, rtol=1e-12)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -247,6 +266,8 @@ ASHORE = "env.field.hotspots=[{mean:[-60.0,60.0],variance:50.0}]"
     (["env.start_scatter=5", ASHORE], "env.start_scatter: the disc of 5 m about hotspot 0's start (-60, 60) holds no water"),
     (["env.start_scatter=0", ASHORE], "env.field: hotspot 0's start (-60, 60) is on land"),
     (["env.current.units=knots"], "env.current.units='knots' is not allowed: a velocity unit"),
+    (["forecast.correction=bias", "forecast.correction_std=null"],
+     "forecast.correction_std=None is not allowed: the std of the error the correction estimates"),
     (["env.current.path=pkg:agulhas/*.grib"], "env.current.path='pkg:agulhas/*.grib' is not allowed: a glob that matches files"),
 ])
 def test_agulhas_with_no_start_over_water_or_a_bad_key_is_one_line(tmp_path, more, needle):
