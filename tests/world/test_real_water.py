@@ -2,6 +2,7 @@
 missing nodes, the persistence forecast (never later than its latency), spills that start over
 water and stop at the coast, and the shipped GlobCurrent crop (scenario=agulhas)."""
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -293,3 +294,14 @@ def test_the_figures_and_the_gif_draw_the_coast(tmp_path):
         rgb = np.asarray(im.convert("RGB")).reshape(-1, 3)
     assert np.mean(np.all(np.abs(rgb.astype(int) - 179) <= 3, axis=1)) > 0.02
     assert (tmp_path / "figs" / "out.gif").stat().st_size > 0
+
+
+def test_agulhas_needs_no_hdf5_reader(monkeypatch):
+    """The shipped files are NetCDF-3: the core install (xarray, scipy) reads them."""
+    from stmcts.mission import run_mission
+
+    for name in ("h5netcdf", "h5py", "netCDF4"):
+        monkeypatch.setitem(sys.modules, name, None)
+    netcdf._CACHE.clear()
+    log = run_mission(compose(["scenario=agulhas", "planner=greedy", "mission.steps=1"]))
+    assert np.isfinite(log.metrics[0]["rmse"])
