@@ -210,7 +210,7 @@ class BiasCorrectedForecast:
             return self.errors[k]
         last = self.latest
         if last < 0 or k < last:
-            return np.zeros(2)  # before the first estimate, or dropped out of memory
+            return np.zeros(2)  # before the first estimate
         return self.errors[last] * self._rho ** (k - last)
 
     def __call__(self, t: int, xy: np.ndarray) -> np.ndarray:
@@ -240,17 +240,16 @@ class BiasCorrectedForecast:
             self._revise(t)
 
     def _carry(self, t: int) -> None:
-        """Carry the held samples to step t with the base forecast, and drop the samples and the
-        estimates past memory."""
+        """Carry the held samples to step t with the base forecast, and drop the samples past
+        memory. The estimates are kept: the transport model carried its samples with them
+        (``error_estimate``) for as many steps as it holds them, and an estimate that vanished
+        would read as a revision to 0 and move those samples back by the whole correction."""
         while self._now < t:
             if self._X.shape[0]:
                 self._X = self._X + np.asarray(self.base(self._now, self._X), dtype=float)
             self._now += 1
         keep = self._now - self._t < self.memory
         self._X, self._t, self._y = self._X[keep], self._t[keep], self._y[keep]
-        for k in [k for k in self.errors if k < t - self.memory]:
-            del self.errors[k], self.covariances[k]
-            self.where.pop(k, None)
 
     def _revise(self, t: int) -> None:
         """ê_{t−1}, P_{t−1} from its prior and the samples held (module docstring)."""

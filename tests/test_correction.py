@@ -262,3 +262,33 @@ def test_correlated_displacement_under_a_learning_forecast():
                  forecast=ForecastConfig(noise_std=2.0, error="bias", error_persistence=0.9, correction="bias"))
     metrics = run_mission(cfg).metrics
     assert len(metrics) == 12 and all(np.isfinite(r["nlpd"]) for r in metrics)
+
+
+def test_the_transport_model_keeps_the_corrections_of_steps_past_the_filters_memory():
+    """A transport model holding samples longer than the correction's memory carries them with
+    every step's final estimate: an estimate the filter no longer uses must not read as a
+    revision to 0 (which moved those samples back by the whole correction of that step)."""
+    from stmcts.gp import GaussianProcess
+    from stmcts.models.protocol import ModelContext
+    from stmcts.models.transport import TransportModel
+    from stmcts.world.grid import Grid
+
+    base = UniformForecast([1.0, 0.5], 2.0, 0.9, 40, 0)
+    f = BiasCorrectedForecast(base, 4, L, SF2, SN2)
+    model = TransportModel(memory=20, displacement="correlated")
+    model.reset(ModelContext(lambda: GaussianProcess(L, SF2, SN2), False, Grid(-75, 75, 1.0), f, 1e-3, 3))
+    rng = np.random.default_rng(0)
+    c, first, final = np.zeros(2), None, {}
+    for t in range(14):
+        for _ in range(3):
+            X, y = blob_samples(rng, c, 6)
+            f.observe(X, y, t)
+            model.observe(X, y, t)
+            first = X if first is None else first
+        if t >= 1:
+            final[t - 1] = f.bias(t - 1).copy()  # ê_{t−1} is final at step t's end
+        c = c + base.v
+    post = model.at(14)
+    final[13] = f.bias(13).copy()
+    expected = first + sum(base.v + base.e[k] - final[k] for k in range(14))
+    assert np.allclose(post.X_[: first.shape[0]], expected, atol=1e-9)
