@@ -352,8 +352,6 @@ def start_centres(cfg: Config, truth_field, land, rng: np.random.Generator) -> n
     from stmcts.world.land import scatter
 
     centres = np.asarray(truth_field.centres(truth_field.initial()), dtype=float).reshape(-1, 2)
-    if cfg.env.start_scatter == 0.0 and land is None:
-        return centres
     try:
         return scatter(centres, cfg.env.start_scatter, tuple(cfg.env.bounds), land, rng)
     except ValueError as e:
@@ -361,14 +359,21 @@ def start_centres(cfg: Config, truth_field, land, rng: np.random.Generator) -> n
         raise ConfigError(key, message=f"{e}: no start over water for the hotspot (move it, or scatter it over water)") from None
 
 
-def check_causal(cfg: Config, planner) -> None:
+def check_robot_start(cfg: Config, land) -> None:
+    """The robot starts over water (with land; :class:`stmcts.world.land.Land`)."""
+    if land is not None:
+        check(not land.hits(np.asarray(cfg.robot.start, dtype=float)), "robot.start", list(cfg.robot.start),
+              "a start over water (this one is on land)")
+
+
+def check_causal(cfg: Config, planner, truth) -> None:
     """A persistence forecast read at most as far ahead as its latency: a decision at step t
     reads the forecast up to step t + h (h: the look-ahead, the step's last action's for
     'action_index' and 'data_age'), which holds the analysis of (t + h)·dt − latency, made
     before the decision only if h·dt <= latency."""
     lookahead = str(getattr(planner, "lookahead", "action_index"))
     h = int(lookahead) if lookahead.isdigit() else cfg.mission.actions_per_step - 1
-    dt = float(getattr(build_current(cfg), "seconds_per_step", 0.0))
+    dt = float(truth.seconds_per_step)  # a file current: build_forecast_base has checked
     check(h * dt <= cfg.forecast.latency, "forecast.latency", cfg.forecast.latency,
           f"at least the look-ahead's {h} steps of {dt:g} s ({h * dt:g} s), so that no decision reads an analysis made after it")
 
@@ -390,12 +395,10 @@ def validate(cfg: Config) -> None:
 
     land = land_of(truth, Grid(*cfg.env.bounds, cfg.env.grid_spacing))
     start_centres(cfg, truth_field, land, np.random.default_rng(0))
-    if land is not None:
-        check(not land.hits(np.asarray(cfg.robot.start, dtype=float)), "robot.start", list(cfg.robot.start),
-              "a start over water (this one is on land)")
+    check_robot_start(cfg, land)
     planner = build_planner(cfg)
     if cfg.forecast.kind is ForecastKind.persistence:
-        check_causal(cfg, planner)
+        check_causal(cfg, planner, truth)
     f = cfg.forecast
     if f.correction is not Correction.none and f.kind is not ForecastKind.truth and f.correction_std is None:
         check(f.noise_std > 0, "forecast.correction_std", None,

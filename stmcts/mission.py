@@ -16,7 +16,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from stmcts.config import Config, GPConfig, build_current, build_field, build_forecast_base, build_model, build_planner, start_centres
+from stmcts.config import (
+    Config,
+    GPConfig,
+    build_current,
+    build_field,
+    build_forecast_base,
+    build_model,
+    build_planner,
+    check_robot_start,
+    start_centres,
+)
 from stmcts.correction import corrected
 from stmcts.gp import Bounds, GaussianProcess
 from stmcts.models.protocol import ModelContext, checked_data_time
@@ -224,9 +234,8 @@ def run_mission(
     planner_rng = np.random.Generator(np.random.PCG64(ss[STREAM_PLANNER]))
     current = build_current(cfg)
     land = land_of(current, grid)  # None: open water (every world but a file current with a coast)
-    water = None if land is None else land.water.ravel()
-    if land is not None and land.hits(np.asarray(cfg.robot.start, dtype=float)):  # (validate() says so first)
-        raise MissionError(f"robot.start={list(cfg.robot.start)} is on land: start the robot on water")
+    check_robot_start(cfg, land)
+    water = slice(None) if land is None else land.water.ravel()  # the cells RMSE and NLPD are taken over
     truth_field = build_field(cfg)
     given = make_forecast(cfg, build_forecast_base(cfg, current), grid, ss[STREAM_FORECAST])
     f = cfg.forecast
@@ -313,14 +322,13 @@ def run_mission(
         variance = predictive_variance_on_grid(gp, grid, cfg.output.nlpd_variance == "exact").ravel()
         truth = truth_field.density(state, grid_pts)
         centres = truth_field.centres(state)
-        error, spread = (estimate, variance) if water is None else (estimate[water], variance[water])  # water cells only
         which, distance = nearest(centres, pose)
         forecast_error = velocity_error(used, current, t, centres[which])
         every = {f"hotspot{k}_{c}": float(centres[k, j]) for k in range(centres.shape[0]) for j, c in enumerate("xy")}
         log.metrics.append(
             dict(
-                planner=label, seed=cfg.seed, step=t, rmse=rmse(error, truth if water is None else truth[water]),
-                nlpd=nlpd(truth if water is None else truth[water], error, spread),
+                planner=label, seed=cfg.seed, step=t, rmse=rmse(estimate[water], truth[water]),
+                nlpd=nlpd(truth[water], estimate[water], variance[water]),
                 distance=distance, forecast_error=forecast_error, nearest_hotspot=which,
                 lost=not in_range(truth_field, state, pose, cfg.sensor.noise_std),
                 relocated=relocated,

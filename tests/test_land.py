@@ -10,6 +10,7 @@ import pytest
 
 from helpers import decision_state, make_planner
 from stmcts import mission
+from stmcts.components import ConfigError
 from stmcts.config import Config, EnvConfig, MissionConfig
 from stmcts.io import tables
 from stmcts.mission import MissionError, relocate, run_mission
@@ -255,7 +256,8 @@ def test_a_start_on_land_is_an_error_naming_robot_start(monkeypatch):
     cells = np.zeros(Grid().shape, dtype=bool)
     cells[30:40, 50:60] = True  # x in [-25, -16], y in [-45, -36]: the start (-20, -40)
     monkeypatch.setattr(mission, "build_current", lambda cfg: coast(cells))
-    with pytest.raises(MissionError, match=r"robot\.start=\[-20\.0, -40\.0\] is on land"):
+    needle = r"robot\.start=\[-20\.0, -40\.0\] is not allowed: a start over water \(this one is on land\)"
+    with pytest.raises(ConfigError, match=needle):
         run_mission(short(UCT(iterations=5), steps=1))
 
 
