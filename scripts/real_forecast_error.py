@@ -26,20 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from stmcts.config import build_current, build_forecast_base, register_configs, to_config
+from stmcts.config import build_current, build_forecast_base, compose
 from stmcts.world.grid import Grid
 from stmcts.world.land import held_ashore, land_of
-
-
-def compose(overrides: list[str]):
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_module
-    from hydra.core.global_hydra import GlobalHydra
-
-    register_configs()
-    GlobalHydra.instance().clear()
-    with initialize_config_module("stmcts.conf", version_base="1.3"):
-        return to_config(hydra_compose("config", overrides=overrides))
 
 
 def mission_errors(start: str, steps: int, spacing: float):

@@ -468,6 +468,19 @@ def register_configs() -> None:
     cs.store(group="hydra/sweeper", name="stmcts", node={"_target_": "hydra_plugins.stmcts.StmctsSweeper", "params": None})
 
 
+def compose(overrides: list[str]) -> Config:
+    """The Config that ``stmcts run OVERRIDES`` would run, by Hydra's Compose API (for scripts
+    and tests; not checked by :func:`validate`)."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    register_configs()
+    GlobalHydra.instance().clear()
+    with initialize_config_module("stmcts.conf", version_base="1.3"):
+        return to_config(hydra_compose("config", overrides=list(overrides)))
+
+
 def to_config(cfg: Any) -> Config:
     """Convert a composed DictConfig (its hydra node, if any, left out) to :class:`Config`,
     running every range check, and check the pluggable parts (:func:`validate`)."""

@@ -331,16 +331,9 @@ def preflight(overrides, multirun=False):
 
 def compose(overrides):
     """The Config that `stmcts run OVERRIDES` would run, by Hydra's compose API."""
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_module
-    from hydra.core.global_hydra import GlobalHydra
+    from stmcts.config import compose as compose_config
 
-    from stmcts.config import register_configs, to_config
-
-    register_configs()
-    GlobalHydra.instance().clear()
-    with initialize_config_module("stmcts.conf", version_base="1.3"):
-        return to_config(hydra_compose("config", overrides=overrides))
+    return compose_config(overrides)
 
 
 # ---------------------------------------------------------------------------------------------

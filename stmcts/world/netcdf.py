@@ -154,14 +154,17 @@ def _hdf5_reader() -> bool:
     return False
 
 
-def _time_dim(ds, path: Path) -> str | None:
-    """The dataset's time dimension, by name, standard name or axis attribute (None: none)."""
-    attr, names, standard = AXES["time"]
-    for d in ds.dims:
-        a = ds[d].attrs if d in ds.variables else {}
-        if d.lower() in names or a.get("standard_name") in standard or str(a.get("axis", "")).lower() == attr:
-            return d
-    return None
+def _is_axis(ds, d: str, axis: str) -> bool:
+    """Whether dimension d of ds lies along `axis` (AXES), by its name (less a staggering
+    suffix), its coordinate's standard name or its axis attribute."""
+    attr, names, standard = AXES[axis]
+    a = ds[d].attrs if d in ds.variables else {}
+    return _STAGGER_SUFFIX.sub("", d.lower()) in names or a.get("standard_name") in standard or str(a.get("axis", "")).lower() == attr
+
+
+def _time_dim(ds) -> str | None:
+    """The dataset's time dimension (None: none)."""
+    return next((d for d in ds.dims if _is_axis(ds, d, "time")), None)
 
 
 def _decode_times(ds, tdim: str | None, path: Path, key: str, time_units: str | None):
@@ -188,7 +191,7 @@ def _open_all(paths: list[Path], key: str, time_units: str | None):
     parts = [_open(p, key) for p in paths]
     try:
         first = parts[0]
-        tdim = _time_dim(first, paths[0])
+        tdim = _time_dim(first)
         if len(parts) > 1 and tdim is None:
             raise ConfigError(key, message=f"{paths[0]}: no time axis, so the files cannot be joined in time")
         for p, ds in zip(paths[1:], parts[1:]):
@@ -238,12 +241,10 @@ def _find_var(ds, name: str, names: tuple, standard: tuple, key: str, path: Path
 
 def _axis_dim(ds, var, axis: str, path: Path) -> str:
     """The dimension of `var` along `axis` (AXES), by name, standard name or axis attribute."""
-    attr, names, standard = AXES[axis]
     for d in var.dims:
-        a = ds[d].attrs
-        if _STAGGER_SUFFIX.sub("", d.lower()) in names or a.get("standard_name") in standard or str(a.get("axis", "")).lower() == attr:
+        if _is_axis(ds, d, axis):
             return d
-    raise ConfigError("path", message=f"{path}: variable {var.name!r} has no {names[0]} coordinate among {list(var.dims)}")
+    raise ConfigError("path", message=f"{path}: variable {var.name!r} has no {AXES[axis][1][0]} coordinate among {list(var.dims)}")
 
 
 @dataclass(frozen=True)
